@@ -7,9 +7,10 @@ Leave-one-clip-out per gait: fold i trains without the i-th held-out clip of eve
 (walk, run, turn, sideways, backwards) and their mirrors, then runs the network causally
 over each held-out clip and its mirror. At every moving frame t + h (h = the query's
 future times 1/3, 2/3, 1 s) the predicted facing is the true travel tangent at t + h
-rotated by the offset predicted at t ('bake': after the soft deadband bakes apply); the
-tangent heuristic is the tangent itself; 'hold' keeps the facing offset the motion has at
-t (a simple persistence baseline). The error is the absolute angle to the real facing,
+rotated by the offset predicted at t ('bake': as bakes use it, after the offset gate and
+turned from the true facing at t no faster than the network's turn-rate envelope); the
+tangent heuristic is the tangent itself ('limited_tangent': under the envelope alone);
+'hold' keeps the facing offset the motion has at t (a simple persistence baseline). The error is the absolute angle to the real facing,
 in degrees, over every moving frame t + h, and again over those where the root already
 moved at t (before a motion starts, no causal model can tell a sidestep from a walk).
 Also reported per gait: the mean absolute error of the predicted speed and step
@@ -44,7 +45,7 @@ GAITS = {
     "sideways": ("Male2_B22_SideStepLeft", "Male2_C25_QuickSidestepRight", "Male2_B23_SideStepRight"),
     "backwards": ("Male2_B5_WalkBackwards", "Male2_C7_RunBackwards", "Male2_B4_StandToWalkBackwards"),
 }
-METHODS = ("network", "bake", "tangent", "hold")
+METHODS = ("network", "bake", "tangent", "limited_tangent", "hold")
 
 
 def build_accad_database():
@@ -132,16 +133,19 @@ def plot(summary, path):
     import matplotlib.pyplot as plt
     gaits = list(summary)
     x = np.arange(len(gaits))
-    width = 0.2
-    colours = {"network": "tab:blue", "bake": "tab:cyan", "tangent": "tab:orange", "hold": "tab:gray"}
-    labels = {"network": "pace network", "bake": f"network as baked ({pace.DEADBAND_DEG:.0f} deg soft deadband)",
-              "tangent": "path tangent", "hold": "hold current offset"}
+    width = 0.16
+    colours = {"network": "tab:blue", "bake": "tab:cyan", "tangent": "tab:orange", "limited_tangent": "tab:olive",
+               "hold": "tab:gray"}
+    labels = {"network": "pace network",
+              "bake": f"as baked (gate {pace.GATE_START_DEG:.0f}-{pace.GATE_FULL_DEG:.0f} deg, turn-rate envelope)",
+              "tangent": "path tangent", "limited_tangent": "path tangent under the envelope",
+              "hold": "hold current offset"}
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.4), sharey=True)
     panels = (("mean_deg", "every moving frame ahead"), ("moving_now_mean_deg", "already moving now"))
     for ax, (key, title) in zip(axes, panels):
         for j, m in enumerate(METHODS):
             values = [summary[g][key][m] or 0.0 for g in gaits]
-            bars = ax.bar(x + (j - 1.5) * width, values, width, label=labels[m], color=colours[m])
+            bars = ax.bar(x + (j - 2.0) * width, values, width, label=labels[m], color=colours[m])
             ax.bar_label(bars, fmt="%.0f", fontsize=7, padding=1)
         ax.set_xticks(x, gaits)
         ax.set_title(title, fontsize=10)

@@ -102,3 +102,40 @@ def place(points, position, heading):
     """Points (N, 2) from the character's frame to world, start at `position` facing `heading`."""
     c, s = np.cos(heading), np.sin(heading)
     return points @ np.array([[c, s], [-s, c]]) + np.asarray(position)[:2]
+
+
+def random_corner_path(rng, corners=5, speed_range=(1.1, 1.8)):
+    """A walk of straight 2-4 m segments joined by sharp corners of 45-120 degrees either
+    way, drawn at a constant speed from speed_range (m/s); rng: numpy Generator."""
+    pts, heading, pos = [[0.0, 0.0]], 0.0, np.zeros(2)
+    for _ in range(corners):
+        pos = pos + rng.uniform(2.0, 4.0) * np.array([np.cos(heading), np.sin(heading)])
+        pts.append(pos.copy())
+        heading += rng.choice([-1.0, 1.0]) * np.radians(rng.uniform(45.0, 120.0))
+    p = _polyline(pts)
+    return p, _timed(p, rng.uniform(*speed_range))
+
+
+def random_smooth_path(rng, speed_range=(1.0, 1.8)):
+    """A 12-20 m walk whose curvature is a sum of three random sinusoids (radii down to
+    about 1 m), straight for its first metre, drawn at a constant speed (m/s)."""
+    length = rng.uniform(12.0, 20.0)
+    s = np.arange(0.0, length, SPACING_M)
+    curvature = sum(rng.uniform(-0.35, 0.35) * np.sin(2 * np.pi * s / rng.uniform(3.0, 10.0) + rng.uniform(0, 6))
+                    for _ in range(3))
+    curvature[:20] = 0.0
+    heading = np.cumsum(curvature) * SPACING_M
+    p = np.cumsum(np.stack([np.cos(heading), np.sin(heading)], axis=-1) * SPACING_M, axis=0)
+    p -= p[0]
+    return p, _timed(p, rng.uniform(*speed_range))
+
+
+def random_paths(count, seed=7):
+    """{name: (points, times)}: `count` corner paths ('corner00', ...) and `count` smooth
+    ones ('smooth00', ...), the same for the same seed."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for i in range(count):
+        out[f"corner{i:02d}"] = random_corner_path(rng)
+        out[f"smooth{i:02d}"] = random_smooth_path(rng)
+    return out

@@ -197,6 +197,13 @@ def key_table(report, figure_dir=""):
         lines.append(f"| {mode}: max joint acceleration; worst mean facing error | "
                      f"{ss['max_joint_acceleration_worst']:.0f} m/s^2; {ss['facing_error_worst']:.1f} deg | "
                      f"<= 150; <= 20 (30 zigzag) |")
+    for set_name, r in (report.get("facing_paths") or {}).items():
+        sm = r["summary"]
+        e, x, f = (sm[k] for k in ("path_error_mean_m", "path_error_max_m", "facing_error_mean_deg"))
+        lines.append(f"| PACE vs TANGENT, {set_name} ({e['paths']} paths): mean path error; max; facing error | "
+                     f"{e['tangent_mean']:.3f} -> {e['pace_mean']:.3f} m; {x['tangent_mean']:.2f} -> "
+                     f"{x['pace_mean']:.2f} m; {f['tangent_mean']:.1f} -> {f['pace_mean']:.1f} deg (PACE better on "
+                     f"{f['better']}, worse on {f['worse']}) | no worse; better on curves |")
     return lines
 
 
@@ -340,16 +347,33 @@ def write_report(report, output, figure_links):
         lines.append(f"| {tm} | {fmt(r['rejoin_s'], 2)} | {r['overshoot_m']:.2f} | {q['path_error_mean_m']:.3f} / "
                      f"{q['path_error_max_m']:.3f} | {q['facing_error_mean_deg']:.1f} | "
                      f"{q['max_joint_acceleration_mps2']:.0f} | {q['foot_sliding_mps']:.3f} |")
+    fpaths = report.get("facing_paths")
+    if fpaths:
+        lines += ["### PACE against TANGENT facing, path by path", "",
+                  "benchmarks/bench_facing_paths.py: each path baked both ways (simulated and posed as the operator "
+                  "does, no action written); the suite and random walks with sharp 45-120 degree corners or smooth "
+                  "curves (seed 7). One search decision that goes another way changes a whole bake, so single paths "
+                  "differ by chance; the random sets show what is systematic.", "",
+                  "| Paths | Count | Path error mean (m): TANGENT -> PACE | PACE better / worse | Path error max (m) "
+                  "| better / worse | Facing error (deg) | better / worse |", "|---|---|---|---|---|---|---|---|"]
+        for set_name, r in fpaths.items():
+            sm = r["summary"]
+            cells = [f"{sm[k]['tangent_mean']:.{d}f} -> {sm[k]['pace_mean']:.{d}f} | {sm[k]['better']} / {sm[k]['worse']}"
+                     for k, d in (("path_error_mean_m", 3), ("path_error_max_m", 3), ("facing_error_mean_deg", 1))]
+            lines.append(f"| {set_name} | {sm['path_error_mean_m']['paths']} | " + " | ".join(cells) + " |")
+        lines.append("")
     lines += ["", "## Pace network: future facing on held-out clips (the paper's Fig. 4 in numbers)", ""]
     if pe and pe.get("gaits"):
         lines += [f"benchmarks/bench_pace.py's evaluation, {pe['folds']} leave-one-clip-out folds: mean absolute "
                   f"error (degrees) of the future facing 1/3-1 s ahead on clips the network did not see.", "",
-                  "| Gait | Samples | Pace network | Path tangent | Hold current offset | Already moving: network / "
-                  "tangent |", "|---|---|---|---|---|---|"]
+                  "| Gait | Samples | Pace network | As baked (gate + turn-rate envelope) | Path tangent | Path tangent "
+                  "under the envelope | Hold current offset | Already moving: network / tangent |",
+                  "|---|---|---|---|---|---|---|---|"]
         for gait, g in pe["gaits"].items():
-            mm = g["moving_now_mean_deg"]
-            lines.append(f"| {gait} | {g['samples']} | {g['mean_deg']['network']:.1f} | {g['mean_deg']['tangent']:.1f} "
-                         f"| {g['mean_deg']['hold']:.1f} | {fmt(mm['network'], 1)} / {fmt(mm['tangent'], 1)} |")
+            mm, md = g["moving_now_mean_deg"], g["mean_deg"]
+            lines.append(f"| {gait} | {g['samples']} | {md['network']:.1f} | {md['bake']:.1f} | {md['tangent']:.1f} "
+                         f"| {md['limited_tangent']:.1f} | {md['hold']:.1f} | {fmt(mm['network'], 1)} / "
+                         f"{fmt(mm['tangent'], 1)} |")
     else:
         lines.append((pe or {}).get("error", "pace network not available") if pe else
                      "Not run (--quick)." if report["quick"] else "pace network not available")
@@ -446,6 +470,12 @@ def main(argv=None):
     report["suite_summary"] = {m: suite_summary(suite["records"], m) for m in suite["modes"]}
     rejoin, rejoin_data = bench_bake.rejoin_comparison(addon, db, target, log=log)
     report["rejoin"] = rejoin
+    if suite["pace_available"]:
+        import bench_facing_paths
+        log("PACE against TANGENT, path by path ...")
+        report["facing_paths"] = bench_facing_paths.compare(addon, db, target,
+                                                            bench_facing_paths.path_sets(5 if args.quick else 20),
+                                                            log=log)
 
     log("search ...")
     recorded = [q for (mode, _), d in data.items() for q in d["queries"]]

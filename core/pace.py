@@ -49,7 +49,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-FORMAT_VERSION = 1
+from . import turn_limit
+
+FORMAT_VERSION = 2   # 2: the turn-rate envelope (core.turn_limit) is saved with the weights
 INPUT_NAMES = ("curvature_rad_per_m", "speed_m_s", "offset_cos", "offset_sin", "turn_rate_rad_s")
 HORIZONS_S = (1.0 / 30.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
 
@@ -66,9 +68,10 @@ FACING_SIGMA_S = 0.3            # and of the facing: the pelvis' yaw swing in ea
 MOVING_SPEED_M_S = 0.3          # below this the travel tangent is undefined (no target)
 STEP_SIGMA_S = 0.5              # Gaussian smoothing of contact onsets
 HISTORY_S = 2.0                 # how much past the inputs see (a direction is held this long)
-DEADBAND_DEG = 20.0             # bakes take predicted offsets much smaller than this as 0
-                                # (soft_deadband): on forward gaits the tangent is right, and
-                                # small wobbles in the query cost path accuracy
+GATE_START_DEG = 10.0           # bakes take predicted offsets below this as 0 and those
+GATE_FULL_DEG = 30.0            # above this as they are (offset_gate): on forward gaits the
+                                # tangent is right, and small wobbles in the query only cost
+                                # path accuracy; sidesteps and backward walking come through
 
 # The constants a trained network depends on; a network trained with others is stale.
 DEFINITION = {
@@ -274,8 +277,9 @@ def relative_to_input(targets, inputs, horizon_count):
 @dataclass
 class PaceSequence:
     """One clip as training data: inputs (F, I), targets (F, O) (offsets relative to the
-    input's, see relative_to_input), mask (F, O) bool; and for evaluation the root's true
-    headings (F,), smoothed travel tangents (F, 2) and where it moves (F,) bool."""
+    input's, see relative_to_input), mask (F, O) bool; for the turn-rate envelope the
+    smoothed facing's turn rate (F,) rad/s and ground speed (F,) m/s; and for evaluation the
+    root's true headings (F,), smoothed travel tangents (F, 2) and where it moves (F,) bool."""
     name: str
     inputs: np.ndarray
     targets: np.ndarray
@@ -283,6 +287,8 @@ class PaceSequence:
     headings: np.ndarray
     tangents: np.ndarray
     moving: np.ndarray
+    turn_rates: np.ndarray
+    speeds: np.ndarray
 
 
 def clip_sequence(db, clip, horizons_s=HORIZONS_S):
@@ -295,7 +301,22 @@ def clip_sequence(db, clip, horizons_s=HORIZONS_S):
     targets = relative_to_input(targets, inputs, len(horizons_s))
     return PaceSequence(name=db.clip_names[clip], inputs=inputs,
                         targets=targets, mask=mask, headings=np.array(headings), tangents=tangents,
-                        moving=speed >= MOVING_SPEED_M_S)
+                        moving=speed >= MOVING_SPEED_M_S, turn_rates=facing_turn_rate(headings, db.fps),
+                        speeds=speed)
+
+
+def facing_turn_rate(headings, fps):
+    """Turn rate (F,) rad/s of the facing (F,) radians smoothed over FACING_SIGMA_S, as the
+    targets see it (the stride's yaw swing is not a turn)."""
+    facing = gaussian_smooth(np.unwrap(np.asarray(headings, dtype=np.float64)), FACING_SIGMA_S * fps)
+    return np.gradient(facing) * fps if len(facing) > 1 else np.zeros(len(facing))
+
+
+def turn_envelope(sequences):
+    """(band speeds (B,) m/s, turn-rate limits (B,) rad/s) over the sequences' moving and
+    standing frames: core.turn_limit.turn_rate_envelope of their facing turn rates."""
+    return turn_limit.turn_rate_envelope(np.concatenate([s.turn_rates for s in sequences]),
+                                         np.concatenate([s.speeds for s in sequences]))
 
 
 def base_clip_name(name):
@@ -358,7 +379,9 @@ _WEIGHTS = ("weight_ih", "weight_hh", "bias_ih", "bias_hh", "head_weight", "head
 
 
 class PaceNetwork:
-    """A trained pace network: GRU (hidden H) + linear head on normalised data.
+    """A trained pace network: GRU (hidden H) + linear head on normalised data, and the
+    turn-rate envelope of its training motion (turn_speeds_m_s (B,), turn_limits_rad_s
+    (B,), core.turn_limit; empty: no limit).
 
     step(x (I,)) -> y (O,) raw outputs (output_names), keeping the hidden state; reset()
     zeroes it. forward(xs (T, I)) runs a whole sequence from a zero state.
@@ -366,7 +389,8 @@ class PaceNetwork:
 
     def __init__(self, weight_ih, weight_hh, bias_ih, bias_hh, head_weight, head_bias,
                  input_mean, input_scale, output_mean, output_scale, fps=30.0,
-                 horizons_s=HORIZONS_S, definition=None, trained_on=()):
+                 horizons_s=HORIZONS_S, definition=None, trained_on=(), turn_speeds_m_s=(),
+                 turn_limits_rad_s=()):
         self.weight_ih = np.asarray(weight_ih, dtype=np.float64)   # (3H, I)
         self.weight_hh = np.asarray(weight_hh, dtype=np.float64)   # (3H, H)
         self.bias_ih = np.asarray(bias_ih, dtype=np.float64)       # (3H,)
@@ -381,6 +405,8 @@ class PaceNetwork:
         self.horizons_s = tuple(float(h) for h in horizons_s)
         self.definition = dict(DEFINITION if definition is None else definition)
         self.trained_on = tuple(trained_on)
+        self.turn_speeds_m_s = np.asarray(turn_speeds_m_s, dtype=np.float64).ravel()
+        self.turn_limits_rad_s = np.asarray(turn_limits_rad_s, dtype=np.float64).ravel()
         self._check_shapes()
         self.reset()
 
@@ -395,6 +421,16 @@ class PaceNetwork:
             if getattr(self, name).shape != shape:
                 raise PaceNetworkError(f"pace network array '{name}' has shape {getattr(self, name).shape}, "
                                        f"expected {shape}")
+        if self.turn_speeds_m_s.shape != self.turn_limits_rad_s.shape or np.any(self.turn_limits_rad_s < 0) \
+                or np.any(np.diff(self.turn_speeds_m_s) <= 0):
+            raise PaceNetworkError("pace network turn-rate envelope: speeds must increase and match "
+                                   "non-negative limits one for one")
+
+    def turn_limits(self, speeds):
+        """Turn-rate limits (...) rad/s at ground speeds (...) m/s; None without an envelope."""
+        if len(self.turn_speeds_m_s) == 0:
+            return None
+        return turn_limit.turn_limit_at(speeds, self.turn_speeds_m_s, self.turn_limits_rad_s)
 
     @property
     def hidden_size(self):
@@ -443,7 +479,8 @@ class PaceNetwork:
             output_names=np.array(output_names(self.horizons_s), dtype=str),
             definition_names=np.array(sorted(self.definition), dtype=str),
             definition_values=np.array([self.definition[k] for k in sorted(self.definition)], dtype=np.float64),
-            trained_on=np.array(self.trained_on, dtype=str))
+            trained_on=np.array(self.trained_on, dtype=str), turn_speeds_m_s=self.turn_speeds_m_s,
+            turn_limits_rad_s=self.turn_limits_rad_s)
         return arrays
 
     def save(self, path):
@@ -474,7 +511,9 @@ class PaceNetwork:
                 weights = {name: np.array(data[name]) for name in _WEIGHTS}
                 definition = {str(k): float(v) for k, v in zip(data["definition_names"], data["definition_values"])}
                 return cls(**weights, fps=float(data["fps"]), horizons_s=tuple(data["horizons_s"]),
-                           definition=definition, trained_on=tuple(str(s) for s in data["trained_on"]))
+                           definition=definition, trained_on=tuple(str(s) for s in data["trained_on"]),
+                           turn_speeds_m_s=np.array(data["turn_speeds_m_s"]),
+                           turn_limits_rad_s=np.array(data["turn_limits_rad_s"]))
         except PaceNetworkError:
             raise
         except (OSError, KeyError, ValueError, TypeError) as e:
@@ -489,13 +528,22 @@ def facing_offsets(outputs, inputs, horizon_count):
     return np.arctan2(s, c) + input_offset(inputs)[..., None]
 
 
-def soft_deadband(offsets, width_rad):
-    """Offsets (...) radians with the small ones shrunk towards 0:
-    o (1 - exp(-(o / width)^2)); beyond about twice the width they are kept as they are."""
+def offset_gate(offsets, start_rad, full_rad):
+    """Offsets (...) radians with the small ones taken as 0: o * smoothstep((|o| - start) /
+    (full - start)), so exactly 0 below start_rad, as they are beyond full_rad, and
+    continuous between (no jump when a sidestep begins). start_rad <= 0: unchanged."""
     offsets = np.asarray(offsets, dtype=np.float64)
-    if width_rad <= 0:
+    if start_rad <= 0:
         return offsets
-    return offsets * (1.0 - np.exp(-(offsets / width_rad) ** 2))
+    x = np.clip((np.abs(offsets) - start_rad) / max(full_rad - start_rad, 1e-9), 0.0, 1.0)
+    return offsets * x * x * (3.0 - 2.0 * x)
+
+
+def gate_radians(gate_deg=(GATE_START_DEG, GATE_FULL_DEG)):
+    """(start, full) of offset_gate in radians from degrees; None or 0: no gate."""
+    if not gate_deg:
+        return 0.0, 0.0
+    return float(np.radians(gate_deg[0])), float(np.radians(gate_deg[1]))
 
 
 def predicted_facing(tangents, offsets):
@@ -510,30 +558,48 @@ def predicted_facing(tangents, offsets):
 
 def facing_errors(network, sequence):
     """Angular errors (radians) of future facing on one clip, per horizon of the network:
-    dict of 'network', 'bake', 'tangent', 'hold' -> list of (M_k,) arrays, one per horizon, and
-    'moving_now' -> list of (M_k,) bool, True where the root already moved at t (before
-    a motion starts no causal model can know which way the body will face).
+    dict of 'network', 'bake', 'tangent', 'limited_tangent', 'hold' -> list of (M_k,)
+    arrays, one per horizon, and 'moving_now' -> list of (M_k,) bool, True where the root
+    already moved at t (before a motion starts no causal model can know which way the body
+    will face).
 
     At every frame t the network (run from a zero state at the clip's start) predicts the
-    facing at t + h as the true travel tangent at t + h rotated by its predicted offset
-    ('bake': as bakes use it, through soft_deadband of DEADBAND_DEG); 'tangent' is the
-    tangent itself (the TANGENT heuristic); 'hold' keeps the facing
-    offset the motion has now (the input offset). Frames whose t + h is past the end or
-    not moving are skipped."""
+    facing at t + h as the true travel tangent at t + h rotated by its predicted offset.
+    'bake' is that as bakes use it: through offset_gate, then turned from the true facing
+    at t no faster than the network's turn-rate envelope allows (at the true speeds ahead);
+    'tangent' is the tangent itself (the TANGENT heuristic) and 'limited_tangent' the
+    tangent under the envelope alone; 'hold' keeps the facing offset the motion has now
+    (the input offset). Frames whose t + h is past the end or not moving are skipped."""
     outputs = network.forward(sequence.inputs)
     offsets = facing_offsets(outputs, sequence.inputs, len(network.horizons_s))
     hold = input_offset(sequence.inputs)
     count = len(sequence.inputs)
     tangent_angle = np.arctan2(sequence.tangents[:, 1], sequence.tangents[:, 0])
-    errors = {"network": [], "bake": [], "tangent": [], "hold": [], "moving_now": []}
-    bake = soft_deadband(wrap_angle(offsets), np.radians(DEADBAND_DEG))
-    for k, lead in enumerate(horizon_frames(network.horizons_s, network.fps)):
+    errors = {"network": [], "bake": [], "tangent": [], "limited_tangent": [], "hold": [], "moving_now": []}
+    gated = offset_gate(wrap_angle(offsets), *gate_radians())
+    leads = horizon_frames(network.horizons_s, network.fps)
+    for k, lead in enumerate(leads):
         t = np.arange(count - lead)
         t = t[sequence.moving[t + lead]]
         truth = sequence.headings[t + lead]
+        ahead = t[:, None] + np.asarray(leads[:k + 1])[None, :]            # (M, k + 1) frames
         errors["moving_now"].append(sequence.moving[t])
         errors["network"].append(np.abs(wrap_angle(tangent_angle[t + lead] + offsets[t, k] - truth)))
-        errors["bake"].append(np.abs(wrap_angle(tangent_angle[t + lead] + bake[t, k] - truth)))
         errors["tangent"].append(np.abs(wrap_angle(tangent_angle[t + lead] - truth)))
         errors["hold"].append(np.abs(wrap_angle(tangent_angle[t + lead] + hold[t] - truth)))
+        for key, angle in (("bake", tangent_angle[ahead] + gated[t, :k + 1]), ("limited_tangent", tangent_angle[ahead])):
+            errors[key].append(np.abs(wrap_angle(limited_angle(network, sequence, t, angle, k) - truth)))
     return errors
+
+
+def limited_angle(network, sequence, t, angles, k):
+    """The facing angle (M,) at horizon k from frames t (M,) when the wanted angles (M, k+1)
+    at horizons 0..k are followed from the true heading at t under the network's envelope
+    (at the true speeds then); the wanted angle itself without an envelope."""
+    leads = np.asarray(horizon_frames(network.horizons_s, network.fps)[:k + 1])
+    limits = network.turn_limits(sequence.speeds[t[:, None] + leads[None, :]])
+    if limits is None:
+        return angles[:, -1]
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    facing = turn_limit.limit_turn(sequence.headings[t], directions, network.horizons_s[:k + 1], limits)
+    return np.arctan2(facing[:, -1, 1], facing[:, -1, 0])

@@ -3,14 +3,17 @@
 Each simulated frame the network is fed how the character has been travelling (curvature
 and speed of its path, the facing of the motion it plays relative to that path); the
 query's future facing is the future trajectory's tangent rotated by the predicted facing
-offsets, so that it continues naturally from the motion so far (PAPER.md, "Directions").
+offsets, turned from the character's facing now no faster than the network's training
+motion turns at that speed (core.turn_limit), so that it continues naturally from the
+motion so far (PAPER.md, "Directions").
 """
 
 import numpy as np
 
+from . import turn_limit
 from .matching import FacingModel
-from .pace import (DEADBAND_DEG, HISTORY_S, facing_offsets, pace_inputs, predicted_facing, soft_deadband,
-                   window_frames, wrap_angle)
+from .pace import (GATE_FULL_DEG, GATE_START_DEG, HISTORY_S, facing_offsets, gate_radians, offset_gate, pace_inputs,
+                   predicted_facing, window_frames, wrap_angle)
 
 SETTLED_SPEED_M_S = 0.5    # a future slower than this fades the predicted offsets out
 
@@ -21,17 +24,21 @@ class PaceFacing(FacingModel):
     the query's future facing is the future trajectory's tangent rotated by the predicted
     offsets, so it continues from the motion so far.
 
-    Offsets much smaller than deadband_deg are taken as 0 (core.pace.soft_deadband): on
-    forward gaits the tangent is right, and small wobbles in the query cost path
-    accuracy; sidesteps, backward walking and the body's lead in sharp turns come through.
+    Offsets below gate_deg[0] are taken as 0 and those above gate_deg[1] as they are
+    (core.pace.offset_gate): on forward gaits the tangent is right, and small wobbles in
+    the query only cost path accuracy; sidesteps and backward walking come through. Then
+    the facing turns from the character's heading no faster than the network's turn-rate
+    envelope allows at the future's speed (limit_turn=False: not at all), so at a sharp
+    corner the query asks for a turn the motion can make, not for the corner's jump.
 
     predicted_speed (m/s) and predicted_step_frequency (Hz) hold the latest predictions.
     The network steps at its own rate (network.fps), whatever dt the bake uses.
     """
 
-    def __init__(self, network, deadband_deg=DEADBAND_DEG):
+    def __init__(self, network, gate_deg=(GATE_START_DEG, GATE_FULL_DEG), limit_turn=True):
         self.network = network
-        self.deadband_rad = np.radians(deadband_deg)
+        self.gate_rad = gate_radians(gate_deg)
+        self.limit_turn = limit_turn
         self.offsets = np.zeros(len(network.horizons_s))
         self.predicted_speed = 0.0
         self.predicted_step_frequency = 0.0
@@ -71,19 +78,16 @@ class PaceFacing(FacingModel):
     def directions(self, future, position, heading):
         """The future's tangent directions (K, 2) rotated by the predicted offsets, faded
         out where the future moves slower than SETTLED_SPEED_M_S and gone once it reaches
-        the path's end: a character about to stop faces as the trajectory says (the small
-        steps of settling, read as travel, would otherwise turn into sidesteps)."""
-        offsets = soft_deadband(wrap_angle(self.offsets_at(future.times_s)), self.deadband_rad)
-        offsets = offsets * future_motion_weight(future, position)
+        the path's end (a character about to stop faces as the trajectory says: the small
+        steps of settling, read as travel, would otherwise turn into sidesteps); then held
+        to the turn-rate envelope from `heading` (radians, now)."""
+        speeds = turn_limit.segment_speeds(position, future.positions, future.times_s)
+        offsets = offset_gate(wrap_angle(self.offsets_at(future.times_s)), *self.gate_rad)
+        offsets = offsets * np.clip(speeds / SETTLED_SPEED_M_S, 0.0, 1.0)
         if future.arrived:
             offsets = np.zeros_like(offsets)
-        return predicted_facing(np.asarray(future.directions, dtype=np.float64), offsets)
-
-
-def future_motion_weight(future, position):
-    """(K,) in [0, 1]: the future's speed between its samples (from `position` (2,) now)
-    over SETTLED_SPEED_M_S, clipped."""
-    points = np.vstack([np.asarray(position, dtype=np.float64)[:2], np.asarray(future.positions)])
-    times = np.concatenate([[0.0], np.asarray(future.times_s, dtype=np.float64)])
-    speed = np.linalg.norm(np.diff(points, axis=0), axis=-1) / np.maximum(np.diff(times), 1e-9)
-    return np.clip(speed / SETTLED_SPEED_M_S, 0.0, 1.0)
+        directions = predicted_facing(np.asarray(future.directions, dtype=np.float64), offsets)
+        limits = self.network.turn_limits(speeds) if self.limit_turn else None
+        if limits is None:
+            return directions
+        return turn_limit.limit_turn(heading, directions, future.times_s, limits)

@@ -119,7 +119,9 @@ def training_steps(db, leave_out=(), settings=None):
     x = (x - stats[0]) / stats[1]
     y = (y - stats[2]) / stats[3]
     frames = int(sum(len(s.inputs) for s in sequences))
-    return _optimise(torch, x, y, m, stats, settings, db.fps, [s.name for s in sequences], frames, started)
+    envelope = pace.turn_envelope(sequences)
+    return _optimise(torch, x, y, m, stats, envelope, settings, db.fps, [s.name for s in sequences], frames,
+                     started)
 
 
 def learning_rate(settings, epoch):
@@ -129,9 +131,10 @@ def learning_rate(settings, epoch):
         1.0 + np.cos(np.pi * progress))
 
 
-def _optimise(torch, x, y, m, stats, settings, fps, names, frames, started):
+def _optimise(torch, x, y, m, stats, envelope, settings, fps, names, frames, started):
     """The training loop over windows x (B, T, I), y (B, T, O), mask m (B, T, O), all
-    normalised; a generator (see training_steps)."""
+    normalised; a generator (see training_steps). The network carries the turn-rate
+    envelope (band speeds (B,) m/s, limits (B,) rad/s) of the same clips."""
     previous = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled())
     torch.set_num_threads(max(1, int(settings.threads)))
     torch.use_deterministic_algorithms(True)
@@ -169,7 +172,7 @@ def _optimise(torch, x, y, m, stats, settings, fps, names, frames, started):
             bias_ih=gru.bias_ih_l0.detach().numpy(), bias_hh=gru.bias_hh_l0.detach().numpy(),
             head_weight=head.weight.detach().numpy(), head_bias=head.bias.detach().numpy(),
             input_mean=stats[0], input_scale=stats[1], output_mean=stats[2], output_scale=stats[3],
-            fps=fps, trained_on=names)
+            fps=fps, trained_on=names, turn_speeds_m_s=envelope[0], turn_limits_rad_s=envelope[1])
     finally:
         torch.set_num_threads(previous[0])
         torch.use_deterministic_algorithms(previous[1])

@@ -275,3 +275,28 @@ def test_baking_onto_a_database_clip_warns(addon, world, capsys):
         settings.target = target
         clip.animation_data.action = original
         clip.animation_data.action_slot = original.slots[0]
+
+
+def test_pace_is_no_worse_than_tangent_and_better_at_corners(addon, world):
+    """The pace issue's bar, path by path (bench_facing_paths measures the same on more
+    paths): on the suite PACE is no worse than TANGENT within what a single search decision
+    moves (1 cm mean, 3 cm max path error, 1 degree of facing), and on walks with sharp
+    corners it is better: the query's facing turns at the rate the motion can."""
+    from benchmarks import bench_facing_paths
+    target, db = world
+    sets = bench_facing_paths.path_sets(count=8)
+    for name, (points, times) in sets["suite"].items():
+        skip = bench_facing_paths.SKIP_S.get(name, 1.0)
+        t, p = (harness.bake_figures(addon, db, target, points, times, mode, skip) for mode in ("TANGENT", "PACE"))
+        assert p["path_error_mean_m"] <= t["path_error_mean_m"] + 0.01, (name, t, p)
+        assert p["path_error_max_m"] <= t["path_error_max_m"] + 0.03, (name, t, p)
+        assert p["facing_error_mean_deg"] <= t["facing_error_mean_deg"] + 1.0, (name, t, p)
+        if name == "zigzag":   # measured: 12.1 -> 9.7 degrees, 0.051 -> 0.041 m
+            assert p["facing_error_mean_deg"] < t["facing_error_mean_deg"] - 1.0, (t, p)
+            assert p["path_error_mean_m"] < t["path_error_mean_m"], (t, p)
+    corners = bench_facing_paths.compare(addon, db, target, {"corners": sets["corners"]}, log=lambda *a: None)
+    summary = corners["corners"]["summary"]
+    # Measured on these 8: facing 14.7 -> 10.2 degrees, mean path error 0.058 -> 0.044 m.
+    assert summary["facing_error_mean_deg"]["mean_difference"] < -2.0, summary
+    assert summary["path_error_mean_m"]["mean_difference"] < 0.0, summary
+    assert summary["path_error_mean_m"]["better"] > summary["path_error_mean_m"]["worse"], summary

@@ -53,6 +53,24 @@ def test_training_is_deterministic(addon, accad_db):
     assert not any("Run" in n for n in a["trained_on"]) and len(a["trained_on"]) > 20
 
 
+def test_the_turn_rate_envelope_is_learned_from_the_clips(addon, accad_db):
+    pace = addon.core.pace
+    leave = [n for n in accad_db.clip_names if "Run" in n]
+    sequences = pace.training_sequences(accad_db, leave)
+    speeds, limits = pace.turn_envelope(sequences)
+    trained = addon.core.pace_train.train(accad_db, leave_out=leave, settings=short_settings(addon)).network
+    np.testing.assert_allclose(trained.turn_limits_rad_s, limits)
+    np.testing.assert_allclose(trained.turn_speeds_m_s, speeds)
+    # The shipped network carries the envelope of every bundled clip and mirror.
+    shipped = pace.PaceNetwork.load(addon.bridge.pace.SHIPPED_PATH)
+    full = pace.turn_envelope(pace.training_sequences(accad_db))
+    np.testing.assert_allclose(shipped.turn_limits_rad_s, full[1], rtol=1e-9)
+    # Without the runs the fastest band (4 m/s) has no frames and takes its neighbour's limit.
+    assert limits[-1] == limits[-2] and not np.allclose(limits, full[1])
+    walking = np.degrees(full[1][list(full[0]).index(1.4)])
+    assert 40.0 < walking < 120.0       # measured 68 deg/s at 1.2-1.6 m/s
+
+
 def test_full_training_is_fast_and_learns(addon, accad_db):
     progress = []
     result = addon.core.pace_train.train(accad_db, settings=addon.core.pace_train.TrainSettings(epochs=10),

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from core import pace, pace_facing, pace_train
+from core import pace, pace_facing, pace_train, turn_limit
 from core.pace_facing import PaceFacing
 from core.trajectory import Future
 
@@ -16,7 +16,7 @@ SHIPPED = REPO_DIR / "data" / "pace_network.npz"
 FPS = 30.0
 
 
-def random_network(hidden=12, seed=0):
+def random_network(hidden=12, seed=0, envelope=((), ())):
     rng = np.random.default_rng(seed)
     i, o = len(pace.INPUT_NAMES), len(pace.output_names())
     return pace.PaceNetwork(
@@ -24,7 +24,8 @@ def random_network(hidden=12, seed=0):
         bias_ih=rng.normal(0, 0.1, 3 * hidden), bias_hh=rng.normal(0, 0.1, 3 * hidden),
         head_weight=rng.normal(0, 0.3, (o, hidden)), head_bias=rng.normal(0, 0.1, o),
         input_mean=rng.normal(0, 1, i), input_scale=rng.uniform(0.5, 2, i),
-        output_mean=np.zeros(o), output_scale=np.ones(o), fps=FPS)
+        output_mean=np.zeros(o), output_scale=np.ones(o), fps=FPS, turn_speeds_m_s=envelope[0],
+        turn_limits_rad_s=envelope[1])
 
 
 def walk(heading_of_travel, facing_offset=0.0, speed=1.4, seconds=4.0, turn_rate=0.0):
@@ -176,13 +177,18 @@ def test_gru_cell_is_pytorchs_equations():
 
 # --- files -------------------------------------------------------------------------------
 
+ENVELOPE = ([0.5, 1.4, 3.0], np.radians([120.0, 70.0, 50.0]))
+
+
 def test_save_load_round_trip(tmp_path):
-    network = random_network()
+    network = random_network(envelope=ENVELOPE)
     path = tmp_path / "net.npz"
     network.save(path)
     loaded = pace.PaceNetwork.load(path)
     for name in pace._WEIGHTS:
         np.testing.assert_array_equal(getattr(loaded, name), getattr(network, name).astype(np.float32))
+    np.testing.assert_array_equal(loaded.turn_speeds_m_s, ENVELOPE[0])
+    np.testing.assert_allclose(np.degrees(loaded.turn_limits([1.4, 2.2, 9.0])), [70.0, 60.0, 50.0])
     assert loaded.fps == FPS and loaded.horizons_s == network.horizons_s and loaded.is_compatible()
     xs = np.random.default_rng(2).normal(size=(20, len(pace.INPUT_NAMES)))
     np.testing.assert_allclose(loaded.forward(xs), network.forward(xs), atol=1e-5)
@@ -204,6 +210,9 @@ def test_unusable_files_raise_a_clear_error(tmp_path):
     stale.definition["speed_window_s"] = 9.0
     stale.save(tmp_path / "stale.npz")
     assert not pace.PaceNetwork.load(tmp_path / "stale.npz").is_compatible()
+    np.savez(tmp_path / "envelope.npz", **{**arrays, "turn_limits_rad_s": np.array([1.0])})
+    with pytest.raises(pace.PaceNetworkError, match="turn-rate envelope"):
+        pace.PaceNetwork.load(tmp_path / "envelope.npz")
 
 
 def test_shipped_network_is_current():
@@ -211,6 +220,9 @@ def test_shipped_network_is_current():
     assert network.is_compatible() and network.fps == 30.0
     assert 32 <= network.hidden_size <= 64
     assert len(network.trained_on) == 78 and sum(n.endswith("(mirror)") for n in network.trained_on) == 39
+    # The turn-rate envelope learned from the clips: walking turns of 40-150 deg/s.
+    walking = np.degrees(network.turn_limits(1.4))
+    assert 40.0 < walking < 150.0 and np.all(network.turn_limits_rad_s > 0)
 
 
 def test_loading_and_inference_need_no_torch(monkeypatch):
@@ -271,7 +283,7 @@ def facing_angles(facing, future):
 
 
 def test_pace_facing_rotates_the_future_tangents_while_it_moves():
-    facing = PaceFacing(random_network(), deadband_deg=0.0)
+    facing = PaceFacing(random_network(), gate_deg=None)
     facing.reset(np.zeros(2), 0.0)
     facing.offsets = np.radians([10.0, 20.0, 40.0, 90.0])
     moving = future_of([1 / 3, 2 / 3, 1.0], [[0, 0.5], [0, 1.0], [0, 1.5]], [1.0, 2.0, 3.0])
@@ -287,27 +299,74 @@ def test_pace_facing_rotates_the_future_tangents_while_it_moves():
 
 
 def test_bakes_ignore_small_predicted_offsets():
-    width = np.radians(pace.DEADBAND_DEG)
-    offsets = np.radians([-180.0, -90.0, -5.0, 0.0, 5.0, 45.0, 90.0])
-    shrunk = np.degrees(pace.soft_deadband(offsets, width))
-    np.testing.assert_allclose(shrunk[[0, 1, 6]], [-180.0, -90.0, 90.0], atol=1e-6)  # sidesteps, backwards kept
-    assert abs(shrunk[2]) < 0.4 and shrunk[3] == 0.0 and abs(shrunk[4]) < 0.4
-    assert 40.0 < shrunk[5] < 45.0
+    start, full = pace.gate_radians()
+    offsets = np.radians([-180.0, -90.0, -9.0, -5.0, 0.0, 5.0, 9.9, 20.0, 45.0, 90.0])
+    gated = np.degrees(pace.offset_gate(offsets, start, full))
+    np.testing.assert_allclose(gated[[0, 1, 8, 9]], [-180.0, -90.0, 45.0, 90.0], atol=1e-12)  # sidesteps kept
+    np.testing.assert_array_equal(gated[2:7], 0.0)             # forward wobbles: exactly the tangent
+    assert 5.0 < gated[7] < 15.0                               # continuous in between
+    near = np.degrees(pace.offset_gate(np.radians([10.001, 29.999]), start, full))
+    np.testing.assert_allclose(near, [0.0, 29.999], atol=1e-3)
     facing = PaceFacing(random_network())
     facing.reset(np.zeros(2), 0.0)
-    facing.offsets = np.radians([3.0, 3.0, 3.0, 3.0])
+    facing.offsets = np.radians([8.0, 8.0, 8.0, 8.0])
     moving = future_of([1 / 3, 2 / 3, 1.0], [[0, 0.5], [0, 1.0], [0, 1.5]], [1.0, 2.0, 3.0])
-    np.testing.assert_allclose(facing_angles(facing, moving), 90.0 + np.degrees(pace.soft_deadband(
-        np.radians(3.0), width)), atol=1e-9)
+    np.testing.assert_allclose(facing_angles(facing, moving), 90.0, atol=1e-9)
+
+
+# --- the turn-rate envelope ------------------------------------------------------------------
+
+def test_turn_rate_envelope_is_a_high_percentile_per_speed_band():
+    rng = np.random.default_rng(3)
+    slow = rng.uniform(0.9, 1.1, 1000)          # slow walkers turn up to 2 rad/s, fast ones up to 1
+    fast = rng.uniform(2.5, 2.9, 1000)
+    rates = np.concatenate([rng.uniform(-2.0, 2.0, 1000), rng.uniform(-1.0, 1.0, 1000)])
+    centres, limits = turn_limit.turn_rate_envelope(rates, np.concatenate([slow, fast]), edges=(0.8, 1.2, 2.0, 3.0),
+                                                    percentile=90.0)
+    np.testing.assert_allclose(centres, [1.0, 1.6, 2.5])
+    assert abs(limits[0] - 1.8) < 0.05 and abs(limits[2] - 0.9) < 0.05
+    assert limits[1] == pytest.approx(np.interp(1.6, [1.0, 2.5], [limits[0], limits[2]]))   # empty band
+    with pytest.raises(ValueError, match="no speed band"):
+        turn_limit.turn_rate_envelope(rates[:10], slow[:10])
+
+
+def test_limit_turn_chains_from_the_heading_the_shorter_way():
+    times = np.array([1 / 3, 2 / 3, 1.0])
+    corner = np.tile([0.0, 1.0], (3, 1))                         # wants 90 degrees left at once
+    got = turn_limit.limit_turn(0.0, corner, times, np.radians([90.0, 90.0, 90.0]))
+    np.testing.assert_allclose(np.degrees(np.arctan2(got[:, 1], got[:, 0])), [30.0, 60.0, 90.0], atol=1e-9)
+    behind = np.tile([np.cos(np.radians(-170.0)), np.sin(np.radians(-170.0))], (3, 1))
+    got = turn_limit.limit_turn(np.radians(170.0), behind, times, np.radians([60.0, 60.0, 60.0]))
+    np.testing.assert_allclose(np.degrees(np.arctan2(got[:, 1], got[:, 0])), [-170.0, -170.0, -170.0], atol=1e-9)
+    batch = turn_limit.limit_turn(np.zeros(5), np.tile(corner, (5, 1, 1)), times, np.full((5, 3), 10.0))
+    np.testing.assert_allclose(batch, np.tile(corner, (5, 1, 1)), atol=1e-12)   # a loose limit: unchanged
+
+
+def test_pace_facing_turns_into_a_corner_at_the_envelopes_rate():
+    facing = PaceFacing(random_network(envelope=ENVELOPE))
+    facing.reset(np.zeros(2), 0.0)
+    facing.offsets = np.zeros(4)
+    corner = future_of([1 / 3, 2 / 3, 1.0], [[0.3, 0.3], [0.3, 0.77], [0.3, 1.23]], [0.5, 1.0, 1.5])  # ~1.4 m/s
+    angles = facing_angles(facing, corner)          # heading 0, every future tangent 90 degrees left
+    speeds = turn_limit.segment_speeds(np.zeros(2), corner.positions, corner.times_s)
+    expected = np.cumsum(np.degrees(facing.network.turn_limits(speeds)) / 3.0)
+    np.testing.assert_allclose(angles, np.minimum(expected, 90.0), atol=1e-9)
+    assert angles[0] < 45.0 and angles[-1] > 60.0
+    unlimited = PaceFacing(random_network(envelope=ENVELOPE), limit_turn=False)
+    unlimited.reset(np.zeros(2), 0.0)
+    unlimited.offsets = np.zeros(4)
+    np.testing.assert_allclose(facing_angles(unlimited, corner), 90.0, atol=1e-9)
 
 
 def test_training_windows_mask_the_burn_in():
     seq = pace.PaceSequence(name="a", inputs=np.ones((200, 5)), targets=np.zeros((200, 10)),
                             mask=np.ones((200, 10), dtype=bool), headings=np.zeros(200),
-                            tangents=np.zeros((200, 2)), moving=np.ones(200, dtype=bool))
+                            tangents=np.zeros((200, 2)), moving=np.ones(200, dtype=bool),
+                            turn_rates=np.zeros(200), speeds=np.ones(200))
     short = pace.PaceSequence(name="b", inputs=np.ones((40, 5)), targets=np.zeros((40, 10)),
                               mask=np.ones((40, 10), dtype=bool), headings=np.zeros(40),
-                              tangents=np.zeros((40, 2)), moving=np.ones(40, dtype=bool))
+                              tangents=np.zeros((40, 2)), moving=np.ones(40, dtype=bool),
+                              turn_rates=np.zeros(40), speeds=np.ones(40))
     x, y, m = pace_train.windows([seq, short], FPS)
     length, burn = pace.window_frames(pace_train.WINDOW_S, FPS), pace.window_frames(pace_train.BURN_IN_S, FPS)
     assert x.shape == (10, length, 5)         # starts 0, 15, ..., 105, then 110; and the short clip

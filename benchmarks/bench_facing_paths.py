@@ -1,0 +1,87 @@
+"""PACE against TANGENT facing, path by path: the bake suite and random corner and smooth
+walks, baked both ways (simulated and posed as the operator does, foot locking on, no
+action written), compared pair by pair on path error and facing error.
+
+    python benchmarks/bench_facing_paths.py [--count 20] [--json out.json]
+
+One motion-matching decision that goes another way changes a whole bake, so single paths
+differ by chance in both directions (the suite's zigzag and its mirror image differ by 4
+degrees of facing error under the same model); the random sets show what is systematic.
+Used by run_all.py.
+"""
+
+import argparse
+import json
+import pathlib
+import sys
+
+BENCH_DIR = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(BENCH_DIR))
+
+import numpy as np  # noqa: E402
+
+import path_suite  # noqa: E402
+
+MODES = ("TANGENT", "PACE")
+FIGURES = ("path_error_mean_m", "path_error_max_m", "facing_error_mean_deg")
+SKIP_S = {"off_path_start": 3.0}
+
+
+def path_sets(count=20, seed=7):
+    """{set name: {path name: (points, times)}}: the bake suite, `count` corner walks and
+    `count` smooth walks."""
+    suite = {name: make() for name, make in path_suite.SUITE.items()}
+    random = path_suite.random_paths(count, seed)
+    return {"suite": suite,
+            "corners": {n: p for n, p in random.items() if n.startswith("corner")},
+            "smooth": {n: p for n, p in random.items() if n.startswith("smooth")}}
+
+
+def compare(addon, db, target, sets, log=print):
+    """{set: {"paths": {path: {mode: figures}}, "summary": {figure: paired summary}}}."""
+    import harness
+    out = {}
+    for set_name, paths in sets.items():
+        per_path = {}
+        for name, (points, times) in paths.items():
+            per_path[name] = {mode: harness.bake_figures(addon, db, target, points, times, mode,
+                                                         skip_s=SKIP_S.get(name, 1.0)) for mode in MODES}
+        out[set_name] = {"paths": per_path, "summary": paired_summary(per_path)}
+        s = out[set_name]["summary"]
+        log(f"  {set_name:8s} " + "  ".join(f"{k} {s[k]['tangent_mean']:.3f}->{s[k]['pace_mean']:.3f} "
+                                           f"(better {s[k]['better']}, worse {s[k]['worse']})" for k in FIGURES))
+    return out
+
+
+def paired_summary(per_path, tolerance=1e-9):
+    """Per figure: mean under each mode, the mean PACE - TANGENT difference and on how
+    many paths PACE is better, worse or equal."""
+    summary = {}
+    for key in FIGURES:
+        t = np.array([p["TANGENT"][key] for p in per_path.values()])
+        p = np.array([p["PACE"][key] for p in per_path.values()])
+        d = p - t
+        summary[key] = dict(tangent_mean=float(t.mean()), pace_mean=float(p.mean()), mean_difference=float(d.mean()),
+                            better=int(np.sum(d < -tolerance)), worse=int(np.sum(d > tolerance)),
+                            equal=int(np.sum(np.abs(d) <= tolerance)), paths=len(d))
+    return summary
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=20, help="random paths of each kind")
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args(argv)
+    import harness
+    import bpy
+    addon = harness.load_addon()
+    harness.import_database_scene()
+    target = harness.make_character()
+    db = addon.bridge.store.get(bpy.context.scene.motion_matching.database_key)
+    result = compare(addon, db, target, path_sets(args.count))
+    if args.json:
+        pathlib.Path(args.json).write_text(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
