@@ -15,14 +15,16 @@ import numpy as np
 
 SPEED_EDGES_M_S = (0.0, 0.3, 0.8, 1.2, 1.6, 2.2, 3.0, 5.0)   # speed bands of the envelope
 PERCENTILE = 98.0           # of the turn rates in a band: the fastest turns, not outliers
-MIN_BAND_FRAMES = 30        # a band with fewer frames takes its neighbours' limit
+MIN_BAND_FRAMES = 150       # a band with fewer frames (5 s at 30 Hz) takes its neighbours' limit
+MIN_LIMIT_RAD_S = np.radians(45.0)   # never tighter: a small database with no turns in a band
+                                     # must not freeze the facing there
 
 
 def turn_rate_envelope(turn_rates, speeds, edges=SPEED_EDGES_M_S, percentile=PERCENTILE):
     """(band speeds (B,) m/s, turn-rate limits (B,) rad/s) from per-frame facing turn
     rates (F,) rad/s (any sign) and ground speeds (F,) m/s. Band speeds are the centres
     of `edges`; a band with fewer than MIN_BAND_FRAMES frames is interpolated from the
-    others (all bands empty: ValueError)."""
+    others (all bands empty: ValueError); no limit is below MIN_LIMIT_RAD_S."""
     rates = np.abs(np.asarray(turn_rates, dtype=np.float64))
     speeds = np.asarray(speeds, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.float64)
@@ -36,7 +38,7 @@ def turn_rate_envelope(turn_rates, speeds, edges=SPEED_EDGES_M_S, percentile=PER
     if not np.any(known):
         raise ValueError("no speed band has enough frames to learn how fast the facing turns")
     limits[~known] = np.interp(centres[~known], centres[known], limits[known])
-    return centres, limits
+    return centres, np.maximum(limits, MIN_LIMIT_RAD_S)
 
 
 def turn_limit_at(speeds, band_speeds, band_limits):

@@ -25,9 +25,10 @@ def test_whole_workflow_with_temp_override(scene, addon):
     db = addon.bridge.store.get(scene.motion_matching.database_key)
     assert len(db.clip_names) == 2 * len(chosen)
     assert "Male2_A1_Stand" not in db.clip_names
-    # Train a small pace network on it (torch is in the test environment).
+    # Train a pace network on it (torch is in the test environment); 10 epochs, as 2 leave
+    # its facing offsets noise (measured: the bake below then strays 0.16 m from the path).
     with bpy.context.temp_override(scene=scene):
-        assert bpy.ops.motion_matching.train_pace_network(epochs=2) == {'FINISHED'}
+        assert bpy.ops.motion_matching.train_pace_network(epochs=10) == {'FINISHED'}
     assert "trained" in scene.get("motion_matching_pace_status", "").lower()
     # Add a path, draw a stroke into it, bake with the pace network onto a fresh rig.
     with bpy.context.temp_override(scene=scene):

@@ -328,6 +328,9 @@ def test_turn_rate_envelope_is_a_high_percentile_per_speed_band():
     assert limits[1] == pytest.approx(np.interp(1.6, [1.0, 2.5], [limits[0], limits[2]]))   # empty band
     with pytest.raises(ValueError, match="no speed band"):
         turn_limit.turn_rate_envelope(rates[:10], slow[:10])
+    # A band where the clips never turn still lets the facing turn at MIN_LIMIT_RAD_S.
+    _, still = turn_limit.turn_rate_envelope(np.zeros(2000), np.concatenate([slow, fast]))
+    np.testing.assert_allclose(still, turn_limit.MIN_LIMIT_RAD_S)
 
 
 def test_limit_turn_chains_from_the_heading_the_shorter_way():
