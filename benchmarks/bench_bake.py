@@ -86,7 +86,7 @@ class FacingRecorder:
     def directions(self, future, position, heading):
         out = future.directions if self.inner is None else self.inner.directions(future, position, heading)
         raw = None
-        if hasattr(self.inner, "offsets_at"):   # the pace network's offsets before deadband and fading
+        if hasattr(self.inner, "offsets_at"):   # the pace network's offsets before the gate, fading and turn limit
             raw = np.array(self.inner.offsets_at(future.times_s), dtype=np.float64)
         self.records.append(dict(raw_offsets=raw, frame=self.frame,
                                  position=np.array(position, dtype=np.float64)[:2].copy(),
