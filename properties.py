@@ -48,8 +48,8 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
         description="Grease Pencil or curve object the character follows")
     speed_mode: EnumProperty(
         name="Speed", default='DRAWN',
-        items=(('DRAWN', "Drawn", "Speed from how fast the stroke was drawn "
-                "(falls back to Constant for strokes without timing)"),
+        items=(('DRAWN', "Drawn", "Speed from how fast the stroke was drawn; a stroke without timing "
+                "(or a curve) goes at Speed, slowing before sharp corners when Facing is Pace Network"),
                ('CONSTANT', "Constant", "The same speed along the whole path")))
     speed: FloatProperty(name="Speed", default=1.4, min=0.1, max=8.0, unit='VELOCITY',
                          description="Constant speed along the path (m/s)")
@@ -64,7 +64,8 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                              description="First frame of the baked action")
     direction_mode: EnumProperty(
         name="Facing", default='PACE',
-        items=(('PACE', "Pace Network", "Future facing predicted by the pace network"),
+        items=(('PACE', "Pace Network", "Future facing predicted by the pace network, turning no faster "
+                 "than the motion capture turns; untimed strokes also take its speed before corners"),
                ('TANGENT', "Path Tangent", "Future facing along the path tangent")))
     trajectory_mode: EnumProperty(
         name="Re-join", default='BLEND',

@@ -5,6 +5,8 @@ import bpy
 
 from ..core import features as feat
 from ..core import matching, metrics, output
+from ..core.pace_facing import PaceFacing
+from ..core.pace_speed import paced_path
 from ..core.path import with_arrival
 from ..core.search import SearchIndex
 from ..core.skeleton import Skeleton
@@ -97,7 +99,10 @@ class BakeJob:
             raise BakeError("No path: draw one with Add Path, or choose a Grease Pencil or curve object in Path")
         self.target = s.target
         self.skeleton = target_skeleton(self.target, self.db)
-        self.path = with_arrival(paths.path_from_object(s.path, s, speed_limits=database_speed_range(self.db)))
+        path = paths.path_from_object(s.path, s, speed_limits=database_speed_range(self.db))
+        if isinstance(self.facing, PaceFacing) and s.speed_mode == 'DRAWN':
+            path = paced_path(path, self.facing.network)   # untimed strokes slow before corners
+        self.path = with_arrival(path)
         self.start = start_state(self.target, self.scene, self.db, s.frame_start)
         self.match_settings = match_settings(s)
         self.steps = matching.simulation_steps(self.db, search_index(self.db), self.path, self.start[0],

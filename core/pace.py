@@ -6,7 +6,8 @@ how often it steps. Causal, because the bake runs forward in time.
 Per frame t of a clip (or of the bake), from the root's ground positions p (F, 2) metres
 and headings theta (F,) radians at `fps`:
 
-inputs (INPUT_NAMES), only the past:
+inputs (INPUT_NAMES): how the character has moved (only the past) and, last, where the
+path goes next:
   curvature_rad_per_m  signed curvature of the path travelled so far: the turn of the
                        travel direction over the last CURVATURE_WINDOW_S divided by the
                        arc length travelled meanwhile (left turns positive)
@@ -17,6 +18,10 @@ inputs (INPUT_NAMES), only the past:
                        sidesteps remembers them): the paper's "facing history" condition
   turn_rate_rad_s      how fast the facing turned over the last TURN_WINDOW_S (tells a
                        turn, where facing and travel both rotate, from a sidestep)
+  turn_ahead_rad       how far the path turns in the next TURN_AHEAD_S: the travel
+                       tangent then less the travel direction now (in training the
+                       clip's own path; in a bake the drawn path, known in advance, so
+                       the bake stays causal): people slow down before a sharp corner
 
 targets (output_names(horizons)), the future:
   offset_cos_k, offset_sin_k  facing relative to the travel tangent at t + horizon_k,
@@ -25,7 +30,7 @@ targets (output_names(horizons)), the future:
                        smoothed over TANGENT_SIGMA_S (the drawn path's tangent is smooth)
                        and the facing over FACING_SIGMA_S (no per-stride yaw swing);
                        horizons are the next frame and the query's future 1/3, 2/3, 1 s
-  speed_m_s            average ground speed around the next frame
+  speed_m_s            average ground speed around t + SPEED_AHEAD_S
   step_frequency_hz    foot-contact onsets per second (both feet), smoothed
 
 A facing offset of +90 degrees means the body faces left of where it travels (a
@@ -52,7 +57,7 @@ import numpy as np
 from . import turn_limit
 
 FORMAT_VERSION = 2   # 2: the turn-rate envelope (core.turn_limit) is saved with the weights
-INPUT_NAMES = ("curvature_rad_per_m", "speed_m_s", "offset_cos", "offset_sin", "turn_rate_rad_s")
+INPUT_NAMES = ("curvature_rad_per_m", "speed_m_s", "offset_cos", "offset_sin", "turn_rate_rad_s", "turn_ahead_rad")
 HORIZONS_S = (1.0 / 30.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
 
 DIRECTION_WINDOW_S = 0.5        # travel direction: chord over this much past
@@ -68,10 +73,15 @@ FACING_SIGMA_S = 0.3            # and of the facing: the pelvis' yaw swing in ea
 MOVING_SPEED_M_S = 0.3          # below this the travel tangent is undefined (no target)
 STEP_SIGMA_S = 0.5              # Gaussian smoothing of contact onsets
 HISTORY_S = 2.0                 # how much past the inputs see (a direction is held this long)
-GATE_START_DEG = 10.0           # bakes take predicted offsets below this as 0 and those
-GATE_FULL_DEG = 30.0            # above this as they are (offset_gate): on forward gaits the
-                                # tangent is right, and small wobbles in the query only cost
-                                # path accuracy; sidesteps and backward walking come through
+TURN_AHEAD_S = 1.0              # the path's turn over this much future is an input
+SPEED_AHEAD_S = 0.5             # the predicted speed is this far ahead (the next frame's
+                                # speed is the current one: nothing to learn)
+GATE_START_DEG = 30.0           # bakes take predicted offsets below this as 0 and those
+GATE_FULL_DEG = 60.0            # above this as they are (offset_gate): on forward gaits the
+                                # tangent is right, small wobbles in the query only cost path
+                                # accuracy, and the body's lead into a corner is the turn-rate
+                                # envelope's job (measured: it does it better); sidesteps and
+                                # backward walking come through
 
 # The constants a trained network depends on; a network trained with others is stale.
 DEFINITION = {
@@ -80,6 +90,7 @@ DEFINITION = {
     "max_curvature_rad_per_m": MAX_CURVATURE_RAD_PER_M, "min_chord_m": MIN_CHORD_M,
     "tangent_sigma_s": TANGENT_SIGMA_S, "facing_sigma_s": FACING_SIGMA_S,
     "moving_speed_m_s": MOVING_SPEED_M_S, "step_sigma_s": STEP_SIGMA_S, "history_s": HISTORY_S,
+    "turn_ahead_s": TURN_AHEAD_S, "speed_ahead_s": SPEED_AHEAD_S,
 }
 
 
@@ -164,17 +175,30 @@ def turn_rate(headings, fps, window_s=TURN_WINDOW_S):
     return (headings - lagged(headings, lag)) / (lag / fps)
 
 
-def pace_inputs(positions, headings, fps):
+def pace_inputs(positions, headings, fps, turn_ahead=None):
     """Network inputs (F, I) (INPUT_NAMES) of a root trajectory: positions (F, 2) metres,
-    headings (F,) radians at fps. Row t depends only on rows <= t, and only on the last
-    HISTORY_S, so the bake can compute it from a short history buffer."""
+    headings (F,) radians at fps, and the path's turn ahead (F,) radians (None: 0, a
+    straight path; see turn_ahead_of). Apart from turn_ahead, row t depends only on rows
+    <= t, and only on the last HISTORY_S, so the bake can compute it from a short history
+    buffer."""
     positions = np.asarray(positions, dtype=np.float64)
     headings = np.asarray(headings, dtype=np.float64)
     arclength = travelled_arclength(positions)
     direction, travelled = travel_direction(positions, headings, fps)
     offset = headings - direction
+    ahead = np.zeros(len(positions)) if turn_ahead is None else np.asarray(turn_ahead, dtype=np.float64)
     return np.stack([travelled_curvature(direction, travelled, arclength, fps), average_speed(arclength, fps),
-                     np.cos(offset), np.sin(offset), turn_rate(headings, fps)], axis=-1)
+                     np.cos(offset), np.sin(offset), turn_rate(headings, fps), ahead], axis=-1)
+
+
+def turn_ahead_of(positions, headings, fps, ahead_s=TURN_AHEAD_S):
+    """The turn (F,) radians of a travelled path over the next ahead_s: the smoothed
+    travel tangent (travel_tangent) at t + ahead_s (the last frame's past the end) less
+    the causal travel direction at t (travel_direction), wrapped."""
+    direction, _ = travel_direction(positions, headings, fps)
+    tangent, _ = travel_tangent(positions, fps)
+    later = np.minimum(np.arange(len(positions)) + window_frames(ahead_s, fps), len(positions) - 1)
+    return wrap_angle(np.arctan2(tangent[later, 1], tangent[later, 0]) - direction)
 
 
 # ---------------------------------------------------------------------------------------
@@ -251,8 +275,9 @@ def pace_targets(positions, headings, contacts, fps, horizons_s=HORIZONS_S):
         targets[:, 2 * k + 1] = np.sin(offset[ahead])
         mask[:, 2 * k:2 * k + 2] = valid[:, None]
     nxt = np.minimum(index + 1, count - 1)
-    targets[:, -2], targets[:, -1] = speed[nxt], frequency[nxt]
-    mask[:, -2:] = (index + 1 < count)[:, None]
+    later = index + window_frames(SPEED_AHEAD_S, fps)
+    targets[:, -2], targets[:, -1] = speed[np.minimum(later, count - 1)], frequency[nxt]
+    mask[:, -2], mask[:, -1] = later < count, index + 1 < count
     return targets, mask
 
 
@@ -297,7 +322,7 @@ def clip_sequence(db, clip, horizons_s=HORIZONS_S):
     positions, headings = db.root_position[a:b], db.root_heading[a:b]
     targets, mask = pace_targets(positions, headings, db.contacts[a:b], db.fps, horizons_s)
     tangents, speed = travel_tangent(positions, db.fps)
-    inputs = pace_inputs(positions, headings, db.fps)
+    inputs = pace_inputs(positions, headings, db.fps, turn_ahead_of(positions, headings, db.fps))
     targets = relative_to_input(targets, inputs, len(horizons_s))
     return PaceSequence(name=db.clip_names[clip], inputs=inputs,
                         targets=targets, mask=mask, headings=np.array(headings), tangents=tangents,

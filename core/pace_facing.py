@@ -12,16 +12,17 @@ import numpy as np
 
 from . import turn_limit
 from .matching import FacingModel
-from .pace import (GATE_FULL_DEG, GATE_START_DEG, HISTORY_S, facing_offsets, gate_radians, offset_gate, pace_inputs,
-                   predicted_facing, window_frames, wrap_angle)
+from .pace import (GATE_FULL_DEG, GATE_START_DEG, HISTORY_S, TURN_AHEAD_S, facing_offsets, gate_radians, offset_gate,
+                   pace_inputs, predicted_facing, travel_direction, window_frames, wrap_angle)
 
 SETTLED_SPEED_M_S = 0.5    # a future slower than this fades the predicted offsets out
 
 
 class PaceFacing(FacingModel):
     """direction_mode PACE: each simulated frame the network is fed the curvature and
-    speed of the path the character has travelled and the facing of the motion it plays;
-    the query's future facing is the future trajectory's tangent rotated by the predicted
+    speed of the path the character has travelled, the facing of the motion it plays and
+    the turn of the path ahead (from the latest future trajectory: its tangent
+    TURN_AHEAD_S ahead less the travel direction now); the query's future facing is the future trajectory's tangent rotated by the predicted
     offsets, so it continues from the motion so far.
 
     Offsets below gate_deg[0] are taken as 0 and those above gate_deg[1] as they are
@@ -50,6 +51,7 @@ class PaceFacing(FacingModel):
         self._positions = np.tile(np.asarray(position, dtype=np.float64)[:2], (self._length, 1))
         self._headings = np.full(self._length, float(heading))
         self._clock_s = 0.0
+        self._turn_ahead = 0.0
         self._step()
 
     def update(self, position, heading, velocity_world, dt):
@@ -65,6 +67,7 @@ class PaceFacing(FacingModel):
 
     def _step(self):
         x = pace_inputs(self._positions, self._headings, self._fps)[-1]
+        x[-1] = self._turn_ahead
         y = self.network.step(x)
         self.offsets = facing_offsets(y, x, len(self.network.horizons_s))
         self.predicted_speed = float(max(y[-2], 0.0))
@@ -80,7 +83,9 @@ class PaceFacing(FacingModel):
         out where the future moves slower than SETTLED_SPEED_M_S and gone once it reaches
         the path's end (a character about to stop faces as the trajectory says: the small
         steps of settling, read as travel, would otherwise turn into sidesteps); then held
-        to the turn-rate envelope from `heading` (radians, now)."""
+        to the turn-rate envelope from `heading` (radians, now). Also takes the path's
+        turn ahead from the future for the network's next steps."""
+        self._turn_ahead = self.turn_ahead(future)
         speeds = turn_limit.segment_speeds(position, future.positions, future.times_s)
         offsets = offset_gate(wrap_angle(self.offsets_at(future.times_s)), *self.gate_rad)
         offsets = offsets * np.clip(speeds / SETTLED_SPEED_M_S, 0.0, 1.0)
@@ -91,3 +96,12 @@ class PaceFacing(FacingModel):
         if limits is None:
             return directions
         return turn_limit.limit_turn(heading, directions, future.times_s, limits)
+
+    def turn_ahead(self, future):
+        """The future trajectory's tangent TURN_AHEAD_S ahead less the travel direction of
+        the history buffer now (radians, wrapped): the network's last input."""
+        tangents = np.asarray(future.directions, dtype=np.float64)
+        angles = np.unwrap(np.arctan2(tangents[:, 1], tangents[:, 0]))
+        ahead = np.interp(TURN_AHEAD_S, np.asarray(future.times_s, dtype=np.float64), angles)
+        now = travel_direction(self._positions, self._headings, self._fps)[0][-1]
+        return float(wrap_angle(ahead - now))

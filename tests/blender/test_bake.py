@@ -300,3 +300,22 @@ def test_pace_is_no_worse_than_tangent_and_better_at_corners(addon, world):
     assert summary["facing_error_mean_deg"]["mean_difference"] < -2.0, summary
     assert summary["path_error_mean_m"]["mean_difference"] < 0.0, summary
     assert summary["path_error_mean_m"]["better"] > summary["path_error_mean_m"]["worse"], summary
+
+
+def test_untimed_strokes_slow_before_corners_with_pace(addon, world):
+    """A stroke without drawing time: PACE takes the pace network's speed before corners
+    (core.pace_speed), TANGENT the one speed of the setting; straight paths keep it."""
+    target, db = world
+    settings = bpy.context.scene.motion_matching
+    settings.speed_mode, settings.speed = 'DRAWN', 1.4
+    zigzag, _ = path_suite.zigzag()
+    t, p = (harness.bake_figures(addon, db, target, zigzag, None, mode) for mode in ("TANGENT", "PACE"))
+    # Measured: desired 1.40 -> 1.11 m/s, walked 1.25 -> 1.20 m/s, path error 0.057 -> 0.026 m.
+    assert t["desired_speed_mean_mps"] == pytest.approx(1.4)
+    assert p["desired_speed_mean_mps"] < 0.9 * 1.4
+    assert p["speed_mean_mps"] < t["speed_mean_mps"]
+    assert p["path_error_mean_m"] < t["path_error_mean_m"] and p["path_error_max_m"] <= 0.5
+    straight, _ = path_suite.straight(8.0)
+    t, p = (harness.bake_figures(addon, db, target, straight, None, mode) for mode in ("TANGENT", "PACE"))
+    assert p["desired_speed_mean_mps"] == pytest.approx(1.4, rel=0.01)
+    assert p["path_error_mean_m"] == pytest.approx(t["path_error_mean_m"], abs=0.005)

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from core import pace, pace_facing, pace_train, turn_limit
+from core import pace, pace_facing, pace_speed, pace_train, turn_limit
+from core.path import path_from_points
 from core.pace_facing import PaceFacing
 from core.trajectory import Future
 
@@ -103,9 +104,40 @@ def test_targets_of_a_backward_walk_and_step_frequency():
     np.testing.assert_allclose(np.abs(offset), 180.0, atol=1e-6)
     np.testing.assert_allclose(targets[middle, -2], 1.2, rtol=1e-3)
     np.testing.assert_allclose(targets[middle, -1], 2.0, atol=0.1)
-    # Horizons past the clip's end are masked.
+    # Horizons past the clip's end are masked, and the speed SPEED_AHEAD_S ahead too.
     lead = pace.horizon_frames(pace.HORIZONS_S, FPS)[-1]
     assert not mask[count - lead:, 6].any() and mask[:count - lead, 6].all()
+    speed_lead = pace.window_frames(pace.SPEED_AHEAD_S, FPS)
+    assert not mask[count - speed_lead:, -2].any() and mask[:count - speed_lead, -2].all()
+
+
+def test_speed_target_is_the_speed_half_a_second_ahead():
+    slow, _ = walk(0.0, speed=0.8, seconds=2.0)
+    fast, _ = walk(0.0, speed=1.6, seconds=2.0)
+    positions = np.concatenate([slow, slow[-1] + fast])
+    targets, _ = pace.pace_targets(positions, np.zeros(len(positions)), np.zeros((len(positions), 2), bool), FPS)
+    change = len(slow)
+    lead = pace.window_frames(pace.SPEED_AHEAD_S, FPS)
+    np.testing.assert_allclose(targets[change - lead - 10, -2], 0.8, rtol=1e-6)   # still slow then
+    np.testing.assert_allclose(targets[change - lead + 10, -2], 1.6, rtol=1e-6)   # the faster walk ahead
+
+
+def test_turn_ahead_sees_the_corner_coming():
+    first, _ = walk(0.0, seconds=4.0)
+    second, _ = walk(np.pi / 2, seconds=4.0)
+    positions = np.concatenate([first, first[-1] + second])
+    headings = np.concatenate([np.zeros(len(first)), np.full(len(second), np.pi / 2)])
+    ahead = np.degrees(pace.turn_ahead_of(positions, headings, FPS))
+    corner = len(first)
+    # The travelled tangent is smoothed over TANGENT_SIGMA_S: the corner shows from
+    # TURN_AHEAD_S + 3 sigma before it, and has its full 90 degrees from about 1/3 s before.
+    seen = pace.window_frames(pace.TURN_AHEAD_S + 3 * pace.TANGENT_SIGMA_S, FPS) + 2   # + kernel rounding, gradient
+    assert np.all(np.abs(ahead[30:corner - seen]) < 1e-6)
+    assert 80.0 < ahead[corner - 10] < 91.0
+    assert np.all(np.abs(ahead[corner + 30:len(positions) - 60]) < 1.0)
+    x = pace.pace_inputs(positions, headings, FPS, np.radians(ahead))
+    np.testing.assert_array_equal(x[:, -1], np.radians(ahead))
+    np.testing.assert_array_equal(x[:, :-1], pace.pace_inputs(positions, headings, FPS)[:, :-1])
 
 
 def test_relative_targets_round_trip_through_facing_offsets():
@@ -239,7 +271,7 @@ def test_loading_and_inference_need_no_torch(monkeypatch):
 
 def test_core_pace_never_imports_torch():
     code = ("import sys; sys.modules['torch'] = None; from core import pace, pace_facing, pace_train; "
-            "n = pace.PaceNetwork.load('data/pace_network.npz'); print(n.step([0.0, 1.0, 1.0, 0.0, 0.0]).shape)")
+            "n = pace.PaceNetwork.load('data/pace_network.npz'); print(n.step([0.0, 1.0, 1.0, 0.0, 0.0, 0.0]).shape)")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO_DIR, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == f"({len(pace.output_names())},)"
@@ -300,16 +332,16 @@ def test_pace_facing_rotates_the_future_tangents_while_it_moves():
 
 def test_bakes_ignore_small_predicted_offsets():
     start, full = pace.gate_radians()
-    offsets = np.radians([-180.0, -90.0, -9.0, -5.0, 0.0, 5.0, 9.9, 20.0, 45.0, 90.0])
+    offsets = np.radians([-180.0, -90.0, -25.0, -5.0, 0.0, 5.0, 20.0, 29.9, 45.0, 60.0, 90.0])
     gated = np.degrees(pace.offset_gate(offsets, start, full))
-    np.testing.assert_allclose(gated[[0, 1, 8, 9]], [-180.0, -90.0, 45.0, 90.0], atol=1e-12)  # sidesteps kept
-    np.testing.assert_array_equal(gated[2:7], 0.0)             # forward wobbles: exactly the tangent
-    assert 5.0 < gated[7] < 15.0                               # continuous in between
-    near = np.degrees(pace.offset_gate(np.radians([10.001, 29.999]), start, full))
-    np.testing.assert_allclose(near, [0.0, 29.999], atol=1e-3)
+    np.testing.assert_allclose(gated[[0, 1, 9, 10]], [-180.0, -90.0, 60.0, 90.0], atol=1e-12)  # sidesteps kept
+    np.testing.assert_array_equal(gated[2:8], 0.0)             # forward wobbles and leads: the tangent
+    assert 15.0 < gated[8] < 30.0                              # continuous in between
+    near = np.degrees(pace.offset_gate(np.radians([30.001, 59.999]), start, full))
+    np.testing.assert_allclose(near, [0.0, 59.999], atol=1e-3)
     facing = PaceFacing(random_network())
     facing.reset(np.zeros(2), 0.0)
-    facing.offsets = np.radians([8.0, 8.0, 8.0, 8.0])
+    facing.offsets = np.radians([25.0, 25.0, 25.0, 25.0])
     moving = future_of([1 / 3, 2 / 3, 1.0], [[0, 0.5], [0, 1.0], [0, 1.5]], [1.0, 2.0, 3.0])
     np.testing.assert_allclose(facing_angles(facing, moving), 90.0, atol=1e-9)
 
@@ -376,3 +408,50 @@ def test_training_windows_mask_the_burn_in():
     assert m[0, :burn].all()                  # a clip's start has no burn-in
     assert not m[1, :burn].any() and m[1, burn:].all()
     assert m[-1, :40].all() and not m[-1, 40:].any()
+
+
+def test_pace_facing_feeds_the_turn_of_the_path_ahead():
+    network = random_network()
+    facing = PaceFacing(network.copy())
+    positions, headings = walk(0.0, seconds=2.0)
+    facing.reset(positions[0], headings[0])
+    for position, heading in zip(positions[1:], headings[1:]):
+        facing.update(position, heading, None, 1.0 / FPS)
+    left = Future(times_s=np.array([1 / 3, 2 / 3, 1.0]), positions=positions[-1] + [[0.45, 0], [0.9, 0.1], [1, 0.5]],
+                  directions=np.array([[1.0, 0.0], [0.6, 0.8], [0.0, 1.0]]), path_s=np.ones(3), arrived=False)
+    assert np.degrees(facing.turn_ahead(left)) == pytest.approx(90.0, abs=1e-6)   # a left corner within 1 s
+    facing.directions(left, positions[-1], headings[-1])
+    before = facing.network.hidden.copy()
+    facing.update(positions[-1] + [0.05, 0], 0.0, None, 1.0 / FPS)
+    x = pace.pace_inputs(np.vstack([facing._positions]), facing._headings, FPS)[-1]
+    x[-1] = np.radians(90.0)
+    expected = network.copy()
+    expected.hidden = before
+    expected.step(x)
+    np.testing.assert_allclose(facing.network.hidden, expected.hidden, atol=1e-12)
+
+
+# --- speed before corners ---------------------------------------------------------------------
+
+def corner_path(speed=1.4):
+    corner = np.r_[np.linspace(0.0, 6.0, 121)[:, None] * [1, 0], 6.0 + np.zeros((120, 1)) * [1, 0]]
+    corner[121:, 1] = np.linspace(0.05, 6.0, 120)
+    return path_from_points(np.c_[corner, np.zeros(len(corner))], None, speed_mode='CONSTANT',
+                            constant_speed=speed)
+
+
+def test_untimed_paths_slow_before_the_shipped_networks_corners():
+    network = pace.PaceNetwork.load(SHIPPED)
+    path = corner_path()
+    paced = pace_speed.paced_path(path, network)
+    near = np.abs(path.arclength - 6.0) < 0.5
+    straight = (path.arclength > 1.0) & (path.arclength < 3.0)
+    # Measured: 0.97-0.99 of the stroke's speed on the straight, down to about 0.55 at the corner.
+    assert np.all(paced.speed[straight] > 0.93 * 1.4)
+    assert paced.speed[near].min() < 0.75 * 1.4 and np.all(paced.speed <= 1.4 + 1e-12)
+    circle = np.linspace(0, 2 * np.pi, 315)
+    round_path = path_from_points(np.c_[4 * np.sin(circle), 4 - 4 * np.cos(circle), 0 * circle], None,
+                                  speed_mode='CONSTANT', constant_speed=1.4)
+    assert np.all(pace_speed.paced_path(round_path, network).speed > 0.9 * 1.4)   # a wide circle: no corner
+    timed = path_from_points(np.c_[path.points, np.zeros(len(path.points))], np.linspace(0, 9, len(path.points)))
+    assert pace_speed.paced_path(timed, network) is timed                     # drawn speed is the user's
