@@ -23,18 +23,22 @@ import numpy as np  # noqa: E402
 import path_suite  # noqa: E402
 
 MODES = ("TANGENT", "PACE")
-FIGURES = ("path_error_mean_m", "path_error_max_m", "facing_error_mean_deg")
+FIGURES = ("path_error_mean_m", "path_error_max_m", "facing_error_mean_deg", "speed_mean_mps",
+           "desired_speed_mean_mps")
 SKIP_S = {"off_path_start": 3.0}
+FINISHED_M = 0.75    # a bake that ends further from the path's end did not finish it
 
 
 def path_sets(count=20, seed=7):
-    """{set name: {path name: (points, times)}}: the bake suite, `count` corner walks and
-    `count` smooth walks."""
+    """{set name: {path name: (points, times)}}: the bake suite, `count` corner walks,
+    `count` smooth walks, and the corner walks again without drawing time (times None:
+    the scene's Speed, shaped by the pace network under PACE)."""
     suite = {name: make() for name, make in path_suite.SUITE.items()}
     random = path_suite.random_paths(count, seed)
-    return {"suite": suite,
-            "corners": {n: p for n, p in random.items() if n.startswith("corner")},
-            "smooth": {n: p for n, p in random.items() if n.startswith("smooth")}}
+    corners = {n: p for n, p in random.items() if n.startswith("corner")}
+    return {"suite": suite, "corners": corners,
+            "smooth": {n: p for n, p in random.items() if n.startswith("smooth")},
+            "corners_untimed": {n: (points, None) for n, (points, _) in corners.items()}}
 
 
 def compare(addon, db, target, sets, log=print):
@@ -48,14 +52,14 @@ def compare(addon, db, target, sets, log=print):
                                                          skip_s=SKIP_S.get(name, 1.0)) for mode in MODES}
         out[set_name] = {"paths": per_path, "summary": paired_summary(per_path)}
         s = out[set_name]["summary"]
-        log(f"  {set_name:8s} " + "  ".join(f"{k} {s[k]['tangent_mean']:.3f}->{s[k]['pace_mean']:.3f} "
-                                           f"(better {s[k]['better']}, worse {s[k]['worse']})" for k in FIGURES))
+        log(f"  {set_name:15s} " + "  ".join(f"{k} {s[k]['tangent_mean']:.3f}->{s[k]['pace_mean']:.3f} "
+                                            f"(lower {s[k]['better']}, higher {s[k]['worse']})" for k in FIGURES))
     return out
 
 
 def paired_summary(per_path, tolerance=1e-9):
     """Per figure: mean under each mode, the mean PACE - TANGENT difference and on how
-    many paths PACE is better, worse or equal."""
+    many paths PACE is better (lower), worse (higher) or equal."""
     summary = {}
     for key in FIGURES:
         t = np.array([p["TANGENT"][key] for p in per_path.values()])
@@ -64,6 +68,8 @@ def paired_summary(per_path, tolerance=1e-9):
         summary[key] = dict(tangent_mean=float(t.mean()), pace_mean=float(p.mean()), mean_difference=float(d.mean()),
                             better=int(np.sum(d < -tolerance)), worse=int(np.sum(d > tolerance)),
                             equal=int(np.sum(np.abs(d) <= tolerance)), paths=len(d))
+    summary["finished"] = {mode: int(sum(p[mode]["end_distance_m"] <= FINISHED_M for p in per_path.values()))
+                           for mode in MODES}
     return summary
 
 

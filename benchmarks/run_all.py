@@ -203,7 +203,8 @@ def key_table(report, figure_dir=""):
         lines.append(f"| PACE vs TANGENT, {set_name} ({e['paths']} paths): mean path error; max; facing error | "
                      f"{e['tangent_mean']:.3f} -> {e['pace_mean']:.3f} m; {x['tangent_mean']:.2f} -> "
                      f"{x['pace_mean']:.2f} m; {f['tangent_mean']:.1f} -> {f['pace_mean']:.1f} deg (PACE better on "
-                     f"{f['better']}, worse on {f['worse']}) | no worse; better on curves |")
+                     f"{f['better']}, worse on {f['worse']}); finished {sm['finished']['TANGENT']} / "
+                     f"{sm['finished']['PACE']} | no worse; better on curves |")
     return lines
 
 
@@ -354,13 +355,31 @@ def write_report(report, output, figure_links):
                   "does, no action written); the suite and random walks with sharp 45-120 degree corners or smooth "
                   "curves (seed 7). One search decision that goes another way changes a whole bake, so single paths "
                   "differ by chance; the random sets show what is systematic.", "",
-                  "| Paths | Count | Path error mean (m): TANGENT -> PACE | PACE better / worse | Path error max (m) "
-                  "| better / worse | Facing error (deg) | better / worse |", "|---|---|---|---|---|---|---|---|"]
+                  "| Paths | Count | Finished within 0.75 m of the end: TANGENT / PACE | Path error mean (m): "
+                  "TANGENT -> PACE | PACE better / worse | Path error max (m) | better / worse | Facing error (deg) | "
+                  "better / worse |", "|---|---|---|---|---|---|---|---|---|"]
         for set_name, r in fpaths.items():
             sm = r["summary"]
             cells = [f"{sm[k]['tangent_mean']:.{d}f} -> {sm[k]['pace_mean']:.{d}f} | {sm[k]['better']} / {sm[k]['worse']}"
                      for k, d in (("path_error_mean_m", 3), ("path_error_max_m", 3), ("facing_error_mean_deg", 1))]
-            lines.append(f"| {set_name} | {sm['path_error_mean_m']['paths']} | " + " | ".join(cells) + " |")
+            finished = f"{sm['finished']['TANGENT']} / {sm['finished']['PACE']}"
+            lines.append(f"| {set_name} | {sm['path_error_mean_m']['paths']} | {finished} | " + " | ".join(cells) + " |")
+        unfinished = {n: r["summary"]["finished"] for n, r in fpaths.items()
+                      if min(r["summary"]["finished"].values()) < r["summary"]["path_error_mean_m"]["paths"]}
+        if unfinished:
+            lines += ["", "Bakes that did not finish ran to Max Duration: in the case inspected (corners, corner04 "
+                          "under TANGENT) the character stalls before a 110 degree corner, jumping every 3-6 frames "
+                          "between the pivot frames of two turn-around clips, because the tangent asks to face the "
+                          "new direction at once; PACE's turn-rate limit asks for a turn the walking clips make."]
+        untimed = fpaths.get("corners_untimed")
+        if untimed:
+            sm = untimed["summary"]
+            lines += ["", f"Without drawing time (corners_untimed, Speed {report['untimed_speed_mps']:.1f} m/s) PACE "
+                          f"slows before the corners (core.pace_speed): desired speed "
+                          f"{sm['desired_speed_mean_mps']['tangent_mean']:.2f} -> "
+                          f"{sm['desired_speed_mean_mps']['pace_mean']:.2f} m/s, walked "
+                          f"{sm['speed_mean_mps']['tangent_mean']:.2f} -> {sm['speed_mean_mps']['pace_mean']:.2f} m/s "
+                          f"(means over the paths; TANGENT's includes the bakes that did not finish)."]
         lines.append("")
     lines += ["", "## Pace network: future facing on held-out clips (the paper's Fig. 4 in numbers)", ""]
     if pe and pe.get("gaits"):
@@ -473,6 +492,7 @@ def main(argv=None):
     if suite["pace_available"]:
         import bench_facing_paths
         log("PACE against TANGENT, path by path ...")
+        report["untimed_speed_mps"] = scene.motion_matching.speed
         report["facing_paths"] = bench_facing_paths.compare(addon, db, target,
                                                             bench_facing_paths.path_sets(5 if args.quick else 20),
                                                             log=log)
