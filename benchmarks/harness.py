@@ -104,25 +104,15 @@ def import_clips_outside(paths):
 
 def bake_figures(addon, db, target, points, times, facing_mode, skip_s=1.0):
     """Quality figures (core.metrics.bake_metrics) of a bake along a path given in the
-    character's frame (points (N, 2) m, drawing times (N,) s), simulated and posed as the
-    bake operator does (foot locking on) but without writing an action: for comparing
-    facing models over many paths quickly. facing_mode: 'TANGENT' or 'PACE'."""
+    character's frame (points (N, 2) m, drawing times (N,) s or None), simulated and posed
+    as the bake operator does (BakeJob.evaluate) but without writing an action: for
+    comparing facing models over many paths quickly. facing_mode: 'TANGENT' or 'PACE'."""
     from importlib import import_module
     bake = import_module(addon.__name__ + ".bridge.bake")
     pace = import_module(addon.__name__ + ".bridge.pace")
-    output, footlock, metrics = (import_module(f"{addon.__name__}.core.{m}") for m in ("output", "footlock", "metrics"))
     position, heading = character_start(addon, target)
     make_path(addon, path_suite.place(points, position, heading), times)
-    facing = pace.facing_model(db) if facing_mode == 'PACE' else None
-    job = bake.BakeJob(bpy.context, db, facing)
+    job = bake.BakeJob(bpy.context, db, pace.facing_model(db) if facing_mode == 'PACE' else None)
     job.prepare()
     job.run_steps()
-    sim = job.simulation
-    world = np.array(target.matrix_world)
-    baked = output.assemble(db, sim, job.skeleton, world, job.match_settings.halflife_s)
-    baked = footlock.lock_feet(db, baked, job.skeleton, world)
-    roles = db.roles
-    toes = job.skeleton.tails(baked.world_rotations, baked.world_positions)[:, [roles["left_toe"], roles["right_toe"]]]
-    return metrics.bake_metrics(job.path, baked.world_positions[:, roles["hips"]], toes, baked.world_positions,
-                                     roles["hips"], sim.root_heading, len(sim.transitions), db.fps, skip_s=skip_s,
-                                     progress=sim.path_s)
+    return job.evaluate(skip_s)[1]

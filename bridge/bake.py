@@ -121,16 +121,16 @@ class BakeJob:
             chunks += 1
         return fraction
 
-    def finish(self):
-        """Assemble the pose, clean up the feet, write the action; returns (action, figures)."""
-        from . import action_writer
+    def evaluate(self, skip_s=1.0):
+        """Assemble the pose and clean up the feet (when the setting says so), and measure
+        it (core.metrics.bake_metrics, path errors after skip_s); returns (baked, figures)."""
         sim = self.simulation
         db = self.db
-        baked = output.assemble(db, sim, self.skeleton, np.array(self.target.matrix_world),
-                                self.match_settings.halflife_s)
+        world = np.array(self.target.matrix_world)
+        baked = output.assemble(db, sim, self.skeleton, world, self.match_settings.halflife_s)
         if self.settings.use_foot_locking:
             from ..core import footlock
-            baked = footlock.lock_feet(db, baked, self.skeleton, np.array(self.target.matrix_world))
+            baked = footlock.lock_feet(db, baked, self.skeleton, world)
         roles = db.roles
         toe = [roles["left_toe"], roles["right_toe"]]
         # Sliding is measured at the toe tips (the toe bones' tails), which touch the floor.
@@ -138,9 +138,16 @@ class BakeJob:
         self.hips_trajectory = baked.world_positions[:, roles["hips"]]
         figures = metrics.bake_metrics(self.path, baked.world_positions[:, roles["hips"]], toes,
                                        baked.world_positions, roles["hips"], sim.root_heading,
-                                       len(sim.transitions), db.fps, progress=sim.path_s)
+                                       len(sim.transitions), db.fps, skip_s=skip_s, progress=sim.path_s)
         figures["arrived"] = bool(sim.arrived)
         figures["capped"] = bool(sim.capped)
+        return baked, figures
+
+    def finish(self):
+        """Assemble the pose, clean up the feet, write the action; returns (action, figures)."""
+        from . import action_writer
+        baked, figures = self.evaluate()
+        db = self.db
         fps = self.scene.render.fps / self.scene.render.fps_base
         rotations, location = output.resample_channels(baked.rotations, baked.root_location, db.fps, fps)
         name = f"{self.target.name}_{self.settings.path.name}_MotionMatching"

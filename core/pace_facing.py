@@ -22,12 +22,14 @@ class PaceFacing(FacingModel):
     """direction_mode PACE: each simulated frame the network is fed the curvature and
     speed of the path the character has travelled, the facing of the motion it plays and
     the turn of the path ahead (from the latest future trajectory: its tangent
-    TURN_AHEAD_S ahead less the travel direction now); the query's future facing is the future trajectory's tangent rotated by the predicted
-    offsets, so it continues from the motion so far.
+    TURN_AHEAD_S ahead less the travel direction now); the query's future facing is the
+    future trajectory's tangent rotated by the predicted offsets, so it continues from
+    the motion so far.
 
     Offsets below gate_deg[0] are taken as 0 and those above gate_deg[1] as they are
-    (core.pace.offset_gate): on forward gaits the tangent is right, and small wobbles in
-    the query only cost path accuracy; sidesteps and backward walking come through. Then
+    (core.pace.offset_gate): on forward gaits the tangent is right, small wobbles in the
+    query only cost path accuracy, and the body's lead into a corner is left to the
+    envelope; sidesteps and backward walking come through. Then
     the facing turns from the character's heading no faster than the network's turn-rate
     envelope allows at the future's speed (limit_turn=False: not at all), so at a sharp
     corner the query asks for a turn the motion can make, not for the corner's jump.

@@ -38,7 +38,7 @@ def straight_speed(network, speed_m_s):
     """The network's predicted speed (m/s) for a long straight walk at speed_m_s: what
     speed_ratio measures against, so that a straight path keeps the stroke's speed."""
     fps = network.fps
-    steps = window_frames(LEAD_IN_S + LEAD_OUT_S, fps)
+    steps = window_frames(LEAD_IN_S + LEAD_OUT_S, fps)   # long enough for the GRU to settle
     positions = np.stack([np.arange(steps) * speed_m_s / fps, np.zeros(steps)], axis=-1)
     headings = np.zeros(steps)
     inputs = pace_inputs(positions, headings, fps, np.zeros(steps))

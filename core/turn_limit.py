@@ -13,6 +13,8 @@ the character has now at a rate its motion can follow.
 
 import numpy as np
 
+from .features import wrap_angle
+
 SPEED_EDGES_M_S = (0.0, 0.3, 0.8, 1.2, 1.6, 2.2, 3.0, 5.0)   # speed bands of the envelope
 PERCENTILE = 98.0           # of the turn rates in a band: the fastest turns, not outliers
 MIN_BAND_FRAMES = 150       # a band with fewer frames (5 s at 30 Hz) takes its neighbours' limit
@@ -68,6 +70,6 @@ def limit_turn(heading, directions, times_s, limits_rad_s):
     angle = np.asarray(heading, dtype=np.float64)
     for k in range(wanted.shape[-1]):   # the samples chain: a loop over K (3 or 4)
         most = limits[..., k] * steps[k]
-        error = (wanted[..., k] - angle + np.pi) % (2.0 * np.pi) - np.pi
+        error = wrap_angle(wanted[..., k] - angle)
         angle = angles[..., k] = angle + np.clip(error, -most, most)
     return np.stack([np.cos(angles), np.sin(angles)], axis=-1)
