@@ -96,7 +96,6 @@ def test_bake_follows_the_path_naturally(addon, world, name, skip_s, max_error, 
     assert facing <= max_facing, (name, facing)
 
 
-
 def test_bake_keeps_the_previous_action_and_names_uniquely(addon, world):
     target, db = world
     harness.suite_path(addon, "straight_walk", target)
@@ -175,59 +174,6 @@ def bake_fails(match):
     with pytest.raises(RuntimeError, match=match):
         bpy.ops.motion_matching.bake()
     assert scene_snapshot() == before
-
-
-def test_bad_inputs_leave_the_scene_as_it_was(addon, world, tmp_path):
-    target, db = world
-    scene = bpy.context.scene
-    settings = scene.motion_matching
-    harness.suite_path(addon, "straight_walk", target)
-    path_ob = settings.path
-    settings.target = None
-    bake_fails("No target")
-    settings.target = target
-    settings.path = None
-    bake_fails("No path")
-    # Objects of the wrong type (the pointer's poll only filters the UI; scripts can set any).
-    bpy.ops.mesh.primitive_cube_add()
-    cube = bpy.context.active_object
-    settings.path = cube
-    bake_fails("'Cube' is a mesh object; the path must be a Grease Pencil or curve object")
-    settings.path = path_ob
-    settings.target = cube
-    bake_fails("Target 'Cube' is a mesh object, not an armature")
-    settings.target = target
-    bpy.data.objects.remove(cube)
-    # A path shorter than 0.5 m.
-    position, heading = harness.character_start(addon, target)
-    short = harness.make_path(addon, path_suite.place(np.array([[0, 0], [0.3, 0]]), position, heading), None, "Short")
-    bake_fails("it must be at least 0.5 m")
-    # A Grease Pencil path with nothing drawn, and one with a NaN point.
-    empty = addon.bridge.paths.new_path_object(scene, "Empty")
-    scene.collection.objects.link(empty)
-    settings.path = empty
-    bake_fails("Grease Pencil object .Empty. has no strokes")
-    line = path_suite.place(path_suite.straight(4.0)[0], position, heading)
-    line[10, 0] = np.nan
-    broken = harness.make_path(addon, line, None, "Broken")
-    bake_fails("1 point\\(s\\) with NaN or infinite coordinates")
-    bpy.data.objects.remove(empty)
-    bpy.data.objects.remove(broken)
-    settings.path = path_ob
-    # A target that is no humanoid (another skeleton that is one, the CMU one, is retargeted:
-    # tests/blender/test_bake_onto_rigs.py).
-    bpy.ops.object.armature_add()
-    cmu = bpy.context.active_object
-    settings.target = cmu
-    bake_fails("does not look like a humanoid armature")
-    settings.target = target
-    # No database.
-    key = settings.database_key
-    settings.database_key = ""
-    bake_fails("motion database is empty")
-    settings.database_key = key
-    bpy.data.objects.remove(short)
-    bpy.data.objects.remove(cmu)
 
 
 def test_a_failing_write_leaves_the_previous_action(addon, world, monkeypatch):

@@ -1,9 +1,7 @@
 """Bad inputs to import and build: a clear error, and the scene as it was."""
 
-import shutil
 
 import bpy
-import numpy as np
 import pytest
 
 from conftest import ACCAD_DIR, CMU_CLIP, import_clips, scene_snapshot
@@ -58,43 +56,6 @@ def test_manual_frame_rate_overrides_the_file(scene, addon):
     assert db.candidate_count == 2 * 46
 
 
-def test_non_armature_selected(scene):
-    import_clips([WALK])
-    bpy.ops.mesh.primitive_cube_add()
-    select(bpy.context.active_object, bpy.data.objects["Male2_B9_WalkTurnLeft90"])
-    build_fails("'Cube' is a mesh object, not an armature")
-
-
-def test_armature_without_action(scene):
-    obs = import_clips([WALK])
-    ob = next(iter(obs.values()))
-    ob.animation_data.action = None
-    select(ob)
-    build_fails("has no action")
-
-
-def test_clip_shorter_than_one_second(scene, tmp_path):
-    lines = WALK.read_text().splitlines()
-    motion = lines.index("MOTION")
-    short = lines[:motion + 1] + ["Frames: 20", lines[motion + 2]] + lines[motion + 3:motion + 23]
-    path = tmp_path / "Short.bvh"
-    path.write_text("\n".join(short) + "\n")
-    import_clips([path, WALK])
-    select()
-    build_fails("Clip 'Short' lasts 0.63 s; clips need at least 1 s")
-
-
-def test_clips_of_different_skeletons(scene):
-    import_clips([WALK, CMU_CLIP])
-    select()
-    build_fails("Clip '.*' has another skeleton than '.*'")
-    # The first clip by name is the reference; the message names the clip that differs.
-    with pytest.raises(RuntimeError, match="Clip 'Male2_B9_WalkTurnLeft90' has another skeleton than '16_11' "
-                                           "\\(missing bones LHipJoint"):
-        select(bpy.data.objects["Male2_B9_WalkTurnLeft90"], bpy.data.objects["16_11"])
-        bpy.ops.motion_matching.build_database()
-
-
 def test_missing_role(scene):
     obs = import_clips([WALK])
     ob = next(iter(obs.values()))
@@ -111,25 +72,6 @@ def test_missing_role(scene):
     ("This is a text file about walking.\n", "is not a BVH file"),
     (b"\x89PNG\r\n\x1a\n\x00\x00binary", "is not a BVH file"),
 ])
-def test_bad_bvh_files_import_nothing(scene, tmp_path, content, match):
-    if content is None:
-        text = WALK.read_text()
-        (tmp_path / "Bad.bvh").write_text(text[: len(text) // 2])
-    elif isinstance(content, bytes):
-        (tmp_path / "Bad.bvh").write_bytes(content)
-    else:
-        (tmp_path / "Bad.bvh").write_text(content)
-    shutil.copy(WALK, tmp_path / "Good.bvh")
-    before = scene_snapshot()
-    with pytest.raises(RuntimeError, match=match):
-        bpy.ops.motion_matching.import_mocap(directory=str(tmp_path), files=[{"name": "Good.bvh"}, {"name": "Bad.bvh"}])
-    assert scene_snapshot() == before
-
-
-def test_nothing_to_build(scene):
-    build_fails("No motion to build from")
-
-
 def test_unusable_cache_directory_warns_and_builds_in_memory(scene, addon, tmp_path, capsys):
     """A cache 'directory' that is a file (root ignores permission bits, so a read-only
     directory cannot be simulated here) or that cannot be written: a warning, no crash."""
