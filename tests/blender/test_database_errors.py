@@ -67,11 +67,6 @@ def test_missing_role(scene):
     assert scene.motion_matching.database_key
 
 
-@pytest.mark.parametrize("content, match", [
-    (None, "is truncated"),
-    ("This is a text file about walking.\n", "is not a BVH file"),
-    (b"\x89PNG\r\n\x1a\n\x00\x00binary", "is not a BVH file"),
-])
 def test_unusable_cache_directory_warns_and_builds_in_memory(scene, addon, tmp_path, capsys):
     """A cache 'directory' that is a file (root ignores permission bits, so a read-only
     directory cannot be simulated here) or that cannot be written: a warning, no crash."""
