@@ -180,8 +180,13 @@ def catmull_rom_evaluated(points, times, resolution, cyclic):
 def curve_points(ob, depsgraph):
     """World points (N, 3) of a curve object, evaluated (resolution, NURBS, modifiers),
     splines joined in order, closed splines closed."""
+    if len(ob.data.splines) == 0:
+        raise PathError(f"Curve '{ob.name}' has no splines: add a spline to it or draw a path with Add Path")
     ob_eval = ob.evaluated_get(depsgraph)
     mesh = ob_eval.to_mesh()
+    if mesh is None:                     # nothing evaluates (a text or surface-less curve)
+        ob_eval.to_mesh_clear()
+        raise PathError(f"Curve '{ob.name}' has no points: add a spline to it")
     try:
         if len(mesh.polygons) == 0:
             vertices, edges = _mesh_arrays(mesh)

@@ -12,8 +12,82 @@ from .sampling import moving_average
 SLIDE_HEIGHT_M = 0.025
 
 
+def segment_distance(points, a, b):
+    """(T,) distance of each point (T, 2) to its segment a (T, 2) -> b (T, 2)."""
+    ab = b - a
+    u = np.clip(np.einsum("ij,ij->i", points - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12),
+                0.0, 1.0)
+    return np.linalg.norm(points - (a + u[:, None] * ab), axis=-1)
+
+
+def split_segments(polyline, max_length_m):
+    """Segment ends a, b (M, 2) of a polyline (N, 2) with every segment cut into equal
+    pieces no longer than max_length_m: the same curve, in pieces of bounded size."""
+    a, b = polyline[:-1], polyline[1:]
+    pieces = np.maximum(np.ceil(np.linalg.norm(b - a, axis=-1) / max_length_m), 1).astype(int)
+    owner = np.repeat(np.arange(len(a)), pieces)
+    first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+    k = np.arange(len(owner)) - first
+    step = (b - a)[owner] / pieces[owner, None]
+    return a[owner] + k[:, None] * step, a[owner] + (k + 1)[:, None] * step
+
+
+class PolylineDistance:
+    """Exact distance to a polyline (N, 2) through a k-d tree (scipy.spatial.cKDTree) of
+    its segments' midpoints, the segments cut into pieces of at most `max_length_m`
+    (default: the median segment length). A segment whose midpoint is at r from a point
+    is at least r - h from it (h its half length): the nearest midpoints give an upper
+    bound d, and only the pieces with midpoints within d + h_max need an exact look.
+    Per query point the cost is logarithmic in the path's size, not linear."""
+
+    NEIGHBOURS = 8
+
+    def __init__(self, polyline, max_length_m=None):
+        from scipy.spatial import cKDTree
+        polyline = np.asarray(polyline, dtype=np.float64)[:, :2]
+        if len(polyline) == 1:
+            polyline = np.r_[polyline, polyline]
+        lengths = np.linalg.norm(np.diff(polyline, axis=0), axis=-1)
+        if max_length_m is None:
+            max_length_m = float(np.median(lengths))
+        extent = float(np.ptp(polyline, axis=0).max()) if len(polyline) else 0.0
+        # At most ~16 pieces per original segment on average: a polyline of a few long
+        # segments among many short ones stays small.
+        max_length_m = max(max_length_m, extent / (16.0 * len(lengths)), 1e-9)
+        self.a, self.b = split_segments(polyline, max_length_m)
+        self.half_m = 0.5 * float(np.max(np.linalg.norm(self.b - self.a, axis=-1)))
+        self.tree = cKDTree(0.5 * (self.a + self.b))
+
+    def __call__(self, points):
+        """(T,) distance of each point (T, 2) to the polyline."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if len(points) == 0:
+            return np.zeros(0)
+        k = min(self.NEIGHBOURS, len(self.a))
+        r, idx = self.tree.query(points, k=k)
+        r, idx = r.reshape(len(points), k), idx.reshape(len(points), k)
+        d = segment_distance(np.repeat(points, k, axis=0), self.a[idx.ravel()], self.b[idx.ravel()])
+        best = d.reshape(len(points), k).min(axis=1)
+        # A piece not among the k nearest midpoints is at least r_k - h away: exact when
+        # that is no less than the best found, else look at every piece that could be.
+        unsure = np.flatnonzero((r[:, -1] - self.half_m < best) & (k < len(self.a)))
+        if len(unsure):
+            near = self.tree.query_ball_point(points[unsure], best[unsure] + self.half_m)
+            counts = np.array([len(n) for n in near])
+            pieces = np.concatenate([np.asarray(n, dtype=np.intp) for n in near])
+            d = segment_distance(np.repeat(points[unsure], counts, axis=0), self.a[pieces], self.b[pieces])
+            # (every ball holds at least the piece that gave `best`)
+            best[unsure] = np.minimum(best[unsure], np.minimum.reduceat(d, np.r_[0, np.cumsum(counts)[:-1]]))
+        return best
+
+
 def distance_to_polyline(points, polyline):
-    """(T,) distance of each point (T, 2) to a polyline (N, 2)."""
+    """(T,) distance of each point (T, 2) to a polyline (N, 2) (PolylineDistance)."""
+    return PolylineDistance(polyline)(points)
+
+
+def distance_to_polyline_brute(points, polyline):
+    """(T,) distance_to_polyline by looking at every segment for every point (O(T N), for tests)."""
     a, b = polyline[:-1], polyline[1:]
     ab = b - a
     denom = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
