@@ -90,8 +90,11 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                                        description="Root turn toward the desired facing (degrees/s)")
     use_foot_locking: BoolProperty(name="Foot Locking", default=D.USE_FOOT_LOCKING,
                                    description="Pin planted feet with two-bone IK")
-    max_duration: FloatProperty(name="Max Length", default=D.MAX_DURATION_S, min=1.0, max=3600.0,
-                                unit='TIME_ABSOLUTE', description="Hard cap on the bake (seconds)")
+    max_duration: FloatProperty(name="Max Length", default=D.MAX_DURATION_S, min=0.0, max=36000.0,
+                                unit='TIME_ABSOLUTE',
+                                description="Cap on the baked length (seconds). 0: automatic, from the path: "
+                                "its duration at its speeds or at the slowest walk of the database, "
+                                "whichever is longer, plus a margin")
     show_overlay: BoolProperty(name="Show Overlay", default=False,
                                description="Draw the resampled path and baked hips trajectory")
 
@@ -103,6 +106,11 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
     result_foot_sliding: FloatProperty(name="Foot Sliding", default=0.0, unit='VELOCITY')
     result_transitions_per_second: FloatProperty(name="Transitions per Second", default=0.0)
     result_end_distance: FloatProperty(name="End Distance", default=0.0, unit='LENGTH')
+    result_arrived: BoolProperty(name="Arrived", default=False,
+                                 description="The last bake reached the end of the path")
+    result_end_reason: StringProperty(name="End Reason", default="",
+                                      description="How the last bake ended (core.matching.Simulation.end_reason)")
+
 
 
 ROLE_PROPERTIES = {role: "bone_" + role for role in

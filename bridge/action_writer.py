@@ -44,14 +44,27 @@ def _key(channelbag, data_path, index, group, frames, values):
 
 
 def write_action(ob, name, bone_names, rotations, root_location, frame_start, switches=()):
-    """Create a new action on armature `ob` with keys on every frame.
+    """Create a new action on armature `ob` with keys on every frame (write_action_steps
+    run to the end); returns the new action."""
+    steps = write_action_steps(ob, name, bone_names, rotations, root_location, frame_start, switches)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def write_action_steps(ob, name, bone_names, rotations, root_location, frame_start, switches=()):
+    """Create a new action on armature `ob` with keys on every frame, as a generator that
+    yields the fraction of the bones written (a modal operator steps it).
 
     rotations (T, B, 4) for `bone_names`, root_location (T, 3) for bone_names[0];
     switches: (bone, custom property, value) held at that value over the action (a rig's
-    IK/FK switch, for example). The
-    previous action is kept with a fake user. If writing fails, the new action is removed
-    and the old one restored. Returns the new action.
+    IK/FK switch, for example). The previous action is kept with a fake user. If writing
+    fails, or the generator is closed before its end (Esc), the new action is removed and
+    the old one restored. Returns (StopIteration.value) the new action.
     """
+    had_animation_data = ob.animation_data is not None
     ad = ob.animation_data_create()
     old_action, old_slot = ad.action, ad.action_slot
     action = bpy.data.actions.new(unique_action_name(name))
@@ -67,6 +80,7 @@ def write_action(ob, name, bone_names, rotations, root_location, frame_start, sw
             suffix, values = rotation_channels(pb, rotations[:, i])
             for k in range(values.shape[1]):
                 _key(bag, f"{base}.{suffix}", k, bone, frames, values[:, k])
+            yield (i + 1) / (len(bone_names) + 1)
         root = bone_names[0]
         base = f'pose.bones["{bpy.utils.escape_identifier(root)}"]'
         for k in range(3):
@@ -87,4 +101,6 @@ def write_action(ob, name, bone_names, rotations, root_location, frame_start, sw
             ad.action = old_action
             if old_action is not None and old_slot is not None:
                 ad.action_slot = old_slot
+            if not had_animation_data:
+                ob.animation_data_clear()
     return action

@@ -10,6 +10,7 @@ figures are measured against is built once, by `path_as_baked`.
 """
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -19,7 +20,7 @@ from ..core import retarget as core_retarget
 from ..core.errors import MotionMatchingError
 from ..core.pace_facing import PaceFacing
 from ..core.pace_speed import paced_path
-from ..core.path import with_arrival
+from ..core.path import MIN_LENGTH_M, nearest_forward, with_arrival
 from ..core.search import SearchIndex
 from ..core.skeleton import Skeleton
 from . import action_writer, armature, pace, paths, retarget, store
@@ -109,6 +110,76 @@ def path_as_baked(path_object, request, db=None, network=None):
     return with_arrival(path)
 
 
+SIMULATION_SHARE = 0.85         # of BakeJob.run's progress: the simulation; the rest the stages after it
+# Blender's frame limits (MAXFRAME, MINAFRAME): keys beyond them collapse.
+MAX_FRAME = 1048574
+MIN_FRAME = -1048574
+NON_UNIFORM_SCALE = 1e-4        # relative spread of the object's scale axes that counts as non-uniform
+
+
+def check_target_keeps_result(ob):
+    """BakeError for a target whose baked action would not survive or would be wrong:
+    linked without an editable library override (the action would have no user after
+    save), scale 0, mirrored (negative) or non-uniform scale."""
+    editable = getattr(ob, "is_editable", ob.library is None)
+    if ob.library is not None or not editable:
+        source = ob.library.filepath if ob.library is not None else "a library"
+        raise BakeError(f"Target '{ob.name}' is linked from {source}: an action baked onto it would be lost "
+                        f"on save. Make a library override (Object > Library Override > Make) and bake onto that")
+    m = np.array(ob.matrix_world)[:3, :3]
+    scale = np.linalg.svd(m, compute_uv=False)
+    shown = ", ".join(f"{v:.3g}" for v in ob.matrix_world.to_scale())
+    if not np.all(np.isfinite(m)) or scale.min() < 1e-6:
+        raise BakeError(f"Target '{ob.name}' has scale 0 ({shown}): set its scale (and its parents') to 1")
+    if np.linalg.det(m) < 0.0:
+        raise BakeError(f"Target '{ob.name}' is mirrored (scale {shown}, negative): the baked feet would float. "
+                        f"Set a positive scale, or apply the scale (Object > Apply > Scale) first")
+    if scale.max() / scale.min() - 1.0 > NON_UNIFORM_SCALE:
+        raise BakeError(f"Target '{ob.name}' has a non-uniform scale ({shown}): the baked legs would stretch. "
+                        f"Give it one scale on all axes, or apply the scale (Object > Apply > Scale) first")
+
+
+def check_start_on_path(path, position, request):
+    """BakeError when the character at `position` (2,) cannot start along `path` (world):
+    farther than request.max_start_distance_m from where its progress starts (the path's
+    nearest point within its first metres, as core.matching starts), or with less than
+    core.path.MIN_LENGTH_M of the path ahead of that point."""
+    window = max(request.match.progress_window_m, 3.0)
+    s0 = nearest_forward(path, position, 0.0, window)
+    start_m = float(np.linalg.norm(path.position_at(s0) - position))
+    if start_m > request.max_start_distance_m:
+        s_any = nearest_forward(path, position, 0.0, path.length)
+        near_m = float(np.linalg.norm(path.position_at(s_any) - position))
+        where = "" if near_m > request.max_start_distance_m - 1e-6 else (
+            f" (it stands {near_m:.2f} m from a later part, {path.length - s_any:.2f} m before the path's end; "
+            f"the walk begins at the path's start)")
+        raise BakeError(f"The character is {start_m:.2f} m from the path's start{where}, farther than "
+                        f"{request.max_start_distance_m:g} m: move the character or the path")
+    remaining_m = path.length - s0
+    s_any = nearest_forward(path, position, 0.0, path.length)
+    if np.linalg.norm(path.position_at(s_any) - position) + MIN_LENGTH_M < start_m:
+        # Nearer to a later part than to the start (a path ending just behind the
+        # character): what lies ahead of the character is what is left after that part.
+        remaining_m = min(remaining_m, path.length - s_any)
+    if remaining_m < MIN_LENGTH_M:
+        raise BakeError(f"Only {remaining_m:.2f} m of the path lies ahead of the character's nearest point on it "
+                        f"(at least {MIN_LENGTH_M:g} m): the path ends at or behind the character. Draw it from "
+                        f"the character forward, or move the character to the path's start")
+
+
+def check_frame_range(frame_start, max_duration_s, scene_fps):
+    """BakeError when the keys of a bake starting at frame_start and lasting up to
+    max_duration_s at scene_fps would leave Blender's frame range."""
+    last = frame_start + int(np.ceil(max_duration_s * scene_fps))
+    if not MIN_FRAME <= frame_start <= MAX_FRAME:
+        raise BakeError(f"Frame Start {frame_start} is outside Blender's frame range ({MIN_FRAME} to {MAX_FRAME}): "
+                        f"set a Frame Start inside it")
+    if last > MAX_FRAME:
+        raise BakeError(f"Frame Start {frame_start}: a bake of up to {max_duration_s:.0f} s (Max Length) at "
+                        f"{scene_fps:g} fps would key frames up to {last}, past Blender's last frame {MAX_FRAME}: "
+                        f"lower Frame Start or Max Length")
+
+
 class BakeJob:
     """One bake of `request` (bridge.request.BakeRequest), in three steps."""
 
@@ -132,6 +203,7 @@ class BakeJob:
             self.skeleton = retarget.source_skeleton(self.db)
         else:
             self.skeleton = target_skeleton(request.target, self.db)
+        check_target_keeps_result(request.target)
         self.network, self.network_source = None, None
         if request.facing == 'PACE':
             self.network, self.network_source, warning = pace.network_for(self.db, request.cache_dir)
@@ -148,7 +220,12 @@ class BakeJob:
                                                   retarget.start_roles(self.retarget))
             self.start = (position, heading, pose / scale)
             self.match_path = core_retarget.path_in_capture_space(self.path, position, scale)
+        check_start_on_path(self.path, self.start[0], request)
+        self.max_duration_s = request.match.max_duration_s if request.match.max_duration_s > 0 else \
+            matching.automatic_max_duration_s(self.match_path, self.db, request.match)
+        check_frame_range(request.frame_start, self.max_duration_s, request.scene_fps)
         self.simulation = None
+        self.result = None
         self.timings_s["prepare"] = time.perf_counter() - started
 
     def steps(self):
@@ -157,7 +234,8 @@ class BakeJob:
         facing = PaceFacing(self.network.copy()) if self.network is not None else None
         position, heading, pose = self.start
         steps = matching.simulation_steps(self.db, search_index(self.db), self.match_path, position, heading, pose,
-                                          self.request.match, facing, record=self.request.record)
+                                          replace(self.request.match, max_duration_s=self.max_duration_s), facing,
+                                          record=self.request.record)
         while True:
             try:
                 fraction = next(steps)
@@ -167,51 +245,80 @@ class BakeJob:
             yield fraction
         self.timings_s["simulate"] = time.perf_counter() - started
 
-    def finish(self):
-        """Pose the simulation, pin the feet, measure, write the keys; the BakeResult."""
+    def run(self):
+        """The whole bake as a generator of the fraction done (0 to 1): the simulation
+        (`steps`), then the stages after it (`stages`: pose, feet, figures, keys). Closed
+        before its end (Esc), it leaves the scene as it was; once done, self.result is the
+        BakeResult."""
         if self.simulation is None:
-            for _ in self.steps():
+            for fraction in self.steps():
+                yield SIMULATION_SHARE * fraction
+        for fraction in self.stages():
+            yield SIMULATION_SHARE + (1.0 - SIMULATION_SHARE) * fraction
+
+    def finish(self):
+        """Run what is left of the bake (`run`); the BakeResult."""
+        if self.result is None:
+            for _ in self.run():
                 pass
+        return self.result
+
+    def stages(self):
+        """Pose the simulation, pin the feet, measure, write the keys, as a generator of the
+        fraction of these stages done; sets self.result. Only the key writing touches
+        Blender data, and closing it half-way removes what it wrote."""
         request, db, sim, timings = self.request, self.db, self.simulation, self.timings_s
         clock = time.perf_counter()
         world = np.array(request.target.matrix_world)
         if self.retarget is not None:
             baked = output.assemble(db, sim, self.skeleton, np.eye(4), request.match.halflife_s)
             timings["pose"] = _lap(clock)
+            yield 0.1
             clock = time.perf_counter()
             baked = retarget.transfer(self.retarget, db, baked, self.start[0], request.use_foot_locking)
             timings["retarget"] = _lap(clock)
         else:
             baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s)
             timings["pose"] = _lap(clock)
+        yield 0.2
         if request.use_foot_locking and self.retarget is None:
             clock = time.perf_counter()
             baked = footlock.lock_feet(db, baked, self.skeleton, world)
             timings["foot_locking"] = _lap(clock)
+            yield 0.4
         clock = time.perf_counter()
         figures = self.figures(baked)
         timings["figures"] = _lap(clock)
+        yield 0.5
         action = None
         if request.write_action:
             clock = time.perf_counter()
             rotations, location = sampling.resample_channels(baked.rotations, baked.root_location, db.fps,
                                                              request.scene_fps)
             name = f"{request.target.name}_{request.path_object.name}_MotionMatching"
-            action = action_writer.write_action(request.target, name, self.keyed_names(), rotations, location,
-                                                request.frame_start, switches=self.switches())
+            writing = action_writer.write_action_steps(request.target, name, self.keyed_names(), rotations,
+                                                       location, request.frame_start, switches=self.switches())
+            try:
+                while True:
+                    yield 0.5 + 0.5 * next(writing)
+            except StopIteration as done:
+                action = done.value
+            finally:
+                writing.close()      # closed early (Esc): the writer removes its action
             figures["keyed_frames"] = len(rotations)
             timings["write"] = _lap(clock)
         timings["total"] = sum(timings.values())
-        if sim.capped:
-            self.warnings.append(f"The bake stopped at the {request.match.max_duration_s:.0f} s cap before the "
-                                 f"path's end ({figures['end_distance_m']:.2f} m from it)")
+        unfinished = unfinished_warning(sim, figures, self.max_duration_s, request.match.max_duration_s > 0)
+        if unfinished:
+            self.warnings.append(unfinished)
         result = BakeResult(action=action, figures=figures, path=self.path, simulation=sim, baked=baked,
                             hips_trajectory=baked.world_positions[:, self.hips_index()], timings_s=dict(timings),
                             warnings=tuple(self.warnings), network_source=self.network_source)
         if action is not None:
             _results.clear()                 # only the latest bake is drawn
             _results[action.name] = result
-        return result
+        self.result = result
+        yield 1.0
 
     def keyed_names(self):
         """The bones the bake keys, the one that gets the location first."""
@@ -246,9 +353,30 @@ class BakeJob:
                                        len(sim.transitions), db.fps, skip_s=skip_s, progress=progress)
         figures["arrived"] = bool(sim.arrived)
         figures["capped"] = bool(sim.capped)
+        figures["end_reason"] = sim.end_reason
+        figures["max_duration_s"] = float(sim.max_duration_s)
         figures["stall_recoveries"] = int(sim.stall_recoveries)
         figures["frames"] = len(sim.rows)
         return figures
+
+
+END_REASONS = {
+    'cap': "it stopped at the {how}{cap:.0f} s cap",
+    'walked_past_end': "it walked past the path's end without stopping",
+    'arrival_timeout': "it did not settle at the path's end in time",
+}
+
+
+def unfinished_warning(sim, figures, max_duration_s, cap_set):
+    """The warning for a bake that did not reach the path's end (its end distance and
+    why), or None when it arrived."""
+    if sim.arrived:
+        return None
+    reason = END_REASONS.get(sim.end_reason, "it stopped before the path's end").format(
+        cap=max_duration_s, how="Max Length " if cap_set else "automatic ")
+    fix = (" (raise Max Length, or set it to 0 for automatic)" if cap_set else " (set a longer Max Length)") \
+        if sim.end_reason == 'cap' else ""
+    return f"The bake did not reach the path's end: {reason}{fix}, {figures['end_distance_m']:.2f} m from it"
 
 
 def _lap(clock):

@@ -41,6 +41,7 @@ class BakeRequest:
     target_bone_map: (role, bone name) pairs set by hand on the target's Bone Map
         (bridge.retarget); reference_frame: the target frame used as its reference pose,
         None for its rest pose.
+    max_start_distance_m: a character farther than this from the path's start is refused.
     write_action: False simulates, poses and measures without keying (benchmarks).
     record: keep every query and future trajectory the matcher built (benchmarks).
     """
@@ -61,6 +62,7 @@ class BakeRequest:
     bone_map: tuple = ()
     target_bone_map: tuple = ()
     reference_frame: Optional[int] = None
+    max_start_distance_m: float = defaults.MAX_START_DISTANCE_M
     write_action: bool = True
     record: bool = False
 

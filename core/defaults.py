@@ -39,4 +39,6 @@ REPETITION_COST = 0.4                   # search cost of a frame played in the l
 REPETITION_WINDOW_S = 10.0              # how long a played frame stays costly (seconds)
 USE_FOOT_LOCKING = True                 # pin planted feet with two-bone IK
 FOOT_RELEASE_HALFLIFE_S = 0.08          # a released foot lock returns to the animation
-MAX_DURATION_S = 120.0                  # hard cap on the baked length
+MAX_DURATION_S = 0.0                    # cap on the baked length (seconds); 0: automatic, from the path
+                                        # (core.matching.automatic_max_duration_s)
+MAX_START_DISTANCE_M = 5.0              # a character farther than this from the path is refused

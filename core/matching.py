@@ -36,7 +36,12 @@ class MatchSettings:
     correction_rate_per_s: float = 1.5    # how fast corrections act (proportional gain)
     trajectory_mode: str = defaults.REJOIN
     blend_range_s: float = defaults.BLEND_RANGE_S
-    max_duration_s: float = defaults.MAX_DURATION_S
+    max_duration_s: float = defaults.MAX_DURATION_S   # 0: automatic_max_duration_s
+    # The automatic cap: the longer of the path's own duration (its speed profile) and its
+    # length at the database's slowest walk, times 1 + max_duration_margin, plus
+    # max_duration_extra_s (a stall recovery or an off-path start takes time too).
+    max_duration_margin: float = 0.25
+    max_duration_extra_s: float = 10.0
     # Costs added to a frame's matching cost (normalised feature units): a frame whose gait
     # (core.gait, db.gait) is not the one the path's speed asks for, and a frame played in
     # the last repetition_window_s (Unreal's pose history: a straight walk varies its strides).
@@ -80,6 +85,8 @@ class Simulation:
     transitions: list = field(default_factory=list)  # frames where a jump happened
     arrived: bool = False
     capped: bool = False
+    max_duration_s: float = 0.0  # the cap the bake ran under (seconds)
+    end_reason: str = ""         # 'arrived', 'cap', 'walked_past_end', 'arrival_timeout' (stopped away from the end)
     search_count: int = 0
     stall_recoveries: int = 0   # forced jumps out of a stall (MatchSettings.stall_window_s)
     queries: list = field(default_factory=list)   # record=True: (normalised query, exclude ranges) per search
@@ -122,6 +129,24 @@ def root_motion(db, row):
     return np.array([db.root_velocity[row, 0], db.root_velocity[row, 1], db.root_angular_velocity[row]])
 
 
+def slowest_walk_m_s(db, floor_m_s=0.3):
+    """The database's slowest walking speed (m/s): the 5th percentile of the root speed of
+    its walking candidate frames (core.gait), at least floor_m_s; floor_m_s without any."""
+    walking = db.candidate & (np.asarray(db.gait) == gait.WALK)
+    if not np.any(walking):
+        return floor_m_s
+    return max(floor_m_s, float(np.percentile(np.linalg.norm(db.root_velocity[walking], axis=1), 5)))
+
+
+def automatic_max_duration_s(path, db, settings=None):
+    """The cap (seconds) on a bake along `path` when none is set: the longer of the path's
+    duration at its own speeds and its length at the database's slowest walk, with the
+    settings' margin (MatchSettings.max_duration_margin, max_duration_extra_s)."""
+    settings = settings or MatchSettings()
+    duration_s = max(float(path.time_at(path.length)), path.length / slowest_walk_m_s(db))
+    return duration_s * (1.0 + settings.max_duration_margin) + settings.max_duration_extra_s
+
+
 def simulate(db, index, path, start_position, start_heading, start_pose=None, settings=None, facing=None):
     """Run motion matching along `path` to the end; returns a Simulation (see simulation_steps)."""
     steps = simulation_steps(db, index, path, start_position, start_heading, start_pose, settings, facing)
@@ -147,7 +172,9 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     facing = facing or FacingModel()
     fps = db.fps
     dt = 1.0 / fps
-    max_frames = int(settings.max_duration_s * fps)
+    max_duration_s = settings.max_duration_s if settings.max_duration_s > 0 else \
+        automatic_max_duration_s(path, db, settings)
+    max_frames = int(max_duration_s * fps)
     search_frames = max(1, int(round(settings.search_interval_s * fps)))
     exclude_frames = max(search_frames, int(round(settings.exclude_s * fps)))
     norm = db.normalised_features
@@ -218,6 +245,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     still_s = 0.0
     arrival_s = 0.0
     arrived = capped = False
+    end_reason = 'cap'
     searches = 1
     stall_frames = max(1, int(round(settings.stall_window_s * fps)))
     ban_frames = int(round(settings.stall_ban_s * fps))
@@ -317,10 +345,12 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             arrival_s += dt
             near_end = np.linalg.norm(end - position) < settings.arrival_radius_m
             if s >= path.length - 1e-6 and np.dot(position - end, end_tangent) > settings.arrival_radius_m:
+                end_reason = 'walked_past_end'
                 break                                     # walked past the end: no stop to play
             still_s = still_s + dt if near_end and np.linalg.norm(velocity_world) < 0.25 else 0.0
             if still_s >= settings.settle_s or arrival_s >= settings.arrival_timeout_s:
                 arrived = bool(near_end)
+                end_reason = 'arrived' if arrived else 'arrival_timeout'
                 break
         if frame % chunk_frames == chunk_frames - 1:
             yield min(s / path.length, 1.0)
@@ -330,4 +360,5 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     return Simulation(fps=fps, rows=np.array(rows), root_position=np.array(positions),
                       root_heading=np.array(headings), path_s=np.array(progress_s),
                       transitions=transitions, arrived=arrived, capped=capped, search_count=searches,
+                      max_duration_s=float(max_duration_s), end_reason=end_reason,
                       stall_recoveries=recoveries, queries=queries, futures=futures)

@@ -14,6 +14,8 @@ from ..bridge import mocap, request as bake_request
 from ..core.errors import MotionMatchingError
 from .modal import ModalProgress, is_interactive
 
+STEP_BUDGET_S = 0.05       # work per timer event: the UI stays responsive and Esc is seen
+
 
 def store_results(settings, result):
     """The figures the Results panel shows, on the scene (saved with the .blend)."""
@@ -25,6 +27,8 @@ def store_results(settings, result):
     settings.result_foot_sliding = figures["foot_sliding_m_s"]
     settings.result_transitions_per_second = figures["transitions_per_s"]
     settings.result_end_distance = figures["end_distance_m"]
+    settings.result_arrived = figures["arrived"]
+    settings.result_end_reason = figures["end_reason"]
 
 
 class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
@@ -59,10 +63,14 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             self.report({'WARNING'}, f"'{target.name}' is in the '{source.name}' collection: the next Build "
                                      f"Database will read its baked action as a clip; move the rig out of it")
         f = result.figures
-        self.report({'INFO'}, (
-            f"Baked '{result.action.name}': {f['keyed_frames']} frames in {result.timings_s['total']:.1f} s; path "
-            f"error mean {f['path_error_mean_m']:.2f} m, max {f['path_error_max_m']:.2f} m; foot sliding "
-            f"{f['foot_sliding_m_s']:.3f} m/s; {f['transitions_per_s']:.1f} transitions/s"))
+        summary = (f"'{result.action.name}': {f['keyed_frames']} frames in {result.timings_s['total']:.1f} s; path "
+                   f"error mean {f['path_error_mean_m']:.2f} m, max {f['path_error_max_m']:.2f} m; foot sliding "
+                   f"{f['foot_sliding_m_s']:.3f} m/s; {f['transitions_per_s']:.1f} transitions/s")
+        if f["arrived"]:
+            self.report({'INFO'}, f"Baked {summary}")
+        else:          # the reason is one of result.warnings, reported above
+            self.report({'WARNING'}, f"Baked {summary}, but it did not reach the path's end: it stopped "
+                                     f"{f['end_distance_m']:.2f} m from it")
         return {'FINISHED'}
 
     def _fail(self, error):
@@ -82,24 +90,24 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             self._job = self._prepare(context)
         except MotionMatchingError as e:
             return self._fail(e)
-        self._steps = self._job.steps()
+        self._steps = self._job.run()
         return self.start_modal(context, "Baking motion... (Esc to cancel)", 0.001)
 
     def modal(self, context, event):
         if event.type == 'ESC':
+            self._steps.close()       # a half-written action is removed (bridge.action_writer)
             self.end_modal(context)
             self.report({'WARNING'}, "Bake cancelled; nothing was changed")
             return {'CANCELLED'}
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
         try:
-            for _, fraction in zip(range(4), self._steps):
-                context.window_manager.progress_update(int(100 * fraction))
-            if self._job.simulation is None:
+            if self.step_for(context, self._steps, STEP_BUDGET_S):
                 return {'RUNNING_MODAL'}
             self.end_modal(context)
             return self._finish(context, self._job)
         except MotionMatchingError as e:
+            self._steps.close()
             self.end_modal(context)
             return self._fail(e)
 

@@ -5,6 +5,8 @@ Headless (background mode, tests, the batch command) there is no event loop, so 
 operators run synchronously in execute() instead.
 """
 
+import time
+
 import bpy
 
 
@@ -30,3 +32,13 @@ class ModalProgress:
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         context.workspace.status_text_set(None)
+
+    def step_for(self, context, steps, budget_s):
+        """Advance the generator `steps` (yielding the fraction done, 0 to 1) for up to
+        budget_s seconds, updating the progress bar; False once it is exhausted."""
+        until = time.perf_counter() + budget_s
+        for fraction in steps:
+            context.window_manager.progress_update(int(100 * fraction))
+            if time.perf_counter() >= until:
+                return True
+        return False

@@ -147,7 +147,13 @@ def result_rows(scene):
         ("Foot Sliding", f"{s.result_foot_sliding * 100.0:.1f} cm/s"),
         ("Transitions", f"{s.result_transitions_per_second:.2f} per second"),
         ("End Distance", f"{s.result_end_distance:.2f} m"),
-    ]
+    ] + ([("Arrived", "yes" if s.result_arrived else
+           f"no: {END_REASON_LABELS.get(s.result_end_reason, 'stopped before the end')}")]
+         if s.result_end_reason else [])       # (none for a bake saved before the row existed)
+
+
+END_REASON_LABELS = {'cap': "stopped at the Max Length cap", 'walked_past_end': "walked past the end",
+                     'arrival_timeout': "did not settle at the end"}
 
 
 # --- panels ---------------------------------------------------------------------------

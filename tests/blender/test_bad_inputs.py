@@ -196,6 +196,23 @@ def setup_plain_armature(t):
     t.settings.target = bpy.context.active_object
 
 
+def setup_curve_without_splines(t):
+    curve = bpy.data.objects.new("Empty Curve", bpy.data.curves.new("Empty Curve", 'CURVE'))
+    t.scene.collection.objects.link(curve)
+    t.settings.path = curve
+
+
+def setup_linked_target(t):
+    """The Character written to a library .blend and linked back (no override) as the target."""
+    library = t.tmp_path / "rig_library.blend"
+    bpy.data.libraries.write(str(library), {t.target}, fake_user=True)
+    with bpy.data.libraries.load(str(library), link=True) as (source, linked):
+        linked.objects = ["Character"]
+    ob = linked.objects[0]
+    t.scene.collection.objects.link(ob)
+    t.settings.target = ob
+
+
 ROWS = [
     # --- Import -------------------------------------------------------------------------
     Row("import_truncated_bvh", 'empty', nothing, lambda t: with_good(t, truncated_walk(t)), ("is truncated",)),
@@ -230,6 +247,31 @@ ROWS = [
     Row("bake_path_with_nan_point", 'baking', setup_nan_path, bake, ("1 point(s) with nan or infinite coordinates",)),
     Row("bake_target_not_a_humanoid", 'baking', setup_plain_armature, bake, ("does not look like a humanoid armature",)),
     Row("bake_no_database", 'baking', set_setting(database_key=""), bake, ("motion database is empty",)),
+    Row("bake_character_6m_from_path", 'baking', lambda t: t.path([[0, 6], [4, 6]], "Far"), bake,
+        ("6.00 m from the path's start", "farther than 5 m", "move the character or the path")),
+    Row("bake_path_1km_away", 'baking', lambda t: t.path([[1000, 0], [1010, 0]], "Far"), bake,
+        ("1000.00 m from the path's start", "move the character or the path")),
+    Row("bake_path_drawn_toward_the_character", 'baking', lambda t: t.path([[3, 0], [0.2, 0]], "Toward"), bake,
+        ("only 0.00 m of the path lies ahead", "at least 0.5 m", "ends at or behind the character")),
+    Row("bake_long_path_drawn_toward_the_character", 'baking', lambda t: t.path([[10, 0], [0, 0]], "Toward"), bake,
+        ("from the path's start", "before the path's end", "move the character or the path")),
+    Row("bake_path_ending_behind_the_character", 'baking', lambda t: t.path([[-5, 0], [-0.1, 0]], "Behind"), bake,
+        ("only 0.00 m of the path lies ahead", "ends at or behind the character")),
+    Row("bake_curve_without_splines", 'baking', setup_curve_without_splines, bake, ("curve 'empty curve' has no splines",)),
+    Row("bake_linked_target", 'baking', setup_linked_target, bake,
+        ("is linked from", "would be lost on save", "library override")),
+    Row("bake_target_scale_zero", 'baking', lambda t: setattr(t.target, "scale", (0.0, 0.0, 0.0)), bake,
+        ("has scale 0",)),
+    Row("bake_target_mirrored", 'baking', lambda t: setattr(t.target, "scale", (-1.0, 1.0, 1.0)), bake,
+        ("is mirrored", "negative")),
+    Row("bake_target_non_uniform_scale", 'baking', lambda t: setattr(t.target, "scale", (1.0, 2.0, 1.0)), bake,
+        ("non-uniform scale", "apply the scale")),
+    Row("bake_frame_start_beyond_blender", 'baking', set_setting(frame_start=2_000_000), bake,
+        ("frame start 2000000 is outside blender's frame range",)),
+    Row("bake_keys_past_the_last_frame", 'baking', set_setting(frame_start=1_048_500), bake,
+        ("past blender's last frame 1048574", "lower frame start or max length")),
+    Row("bake_stopped_at_the_cap", 'baking', set_setting(max_duration=2.0), bake,
+        ("did not reach the path's end", "max length 2 s cap", "m from it"), level='WARNING', unchanged=False),
 ]
 
 

@@ -323,9 +323,14 @@ def test_bake_problems_and_result_rows(scene, ui):
     settings.result_foot_sliding, settings.result_transitions_per_second = 0.0123, 2.5
     settings.result_end_distance = 0.07
     scene.render.fps, scene.render.fps_base = 24, 1.0
+    assert "Arrived" not in dict(main.result_rows(scene))     # a bake saved before the row existed
+    settings.result_arrived, settings.result_end_reason = True, 'arrived'
     assert dict(main.result_rows(scene)) == {
         "Action": "Walk_Baked", "Length": "48 frames (2.0 s)", "Path Error": "mean 0.08 m, max 0.31 m",
-        "Foot Sliding": "1.2 cm/s", "Transitions": "2.50 per second", "End Distance": "0.07 m"}
+        "Foot Sliding": "1.2 cm/s", "Transitions": "2.50 per second", "End Distance": "0.07 m", "Arrived": "yes"}
+    settings.result_arrived, settings.result_end_reason, settings.result_end_distance = False, 'cap', 4.8
+    rows = dict(main.result_rows(scene))
+    assert rows["Arrived"] == "no: stopped at the Max Length cap" and rows["End Distance"] == "4.80 m"
 
 
 # --- overlay ------------------------------------------------------------------------------
