@@ -115,7 +115,8 @@ def read_clip(ob, scene, frame_range=None):
     else:
         rotations, location = _read_fcurves(ob, bag, skeleton, frames)
     return ClipData(name=ob.name, fps=source_fps(ob, scene), skeleton=skeleton, rotations=rotations,
-                    root_location=location, matrix_world=np.array(ob.matrix_world, dtype=np.float64))
+                    root_location=location, matrix_world=np.array(ob.matrix_world, dtype=np.float64),
+                    first_frame=int(frames[0]))
 
 
 def _read_fcurves(ob, bag, skeleton, frames):

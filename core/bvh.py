@@ -1,13 +1,15 @@
-"""BVH files: a strict structural check and unit detection, before Blender imports them.
+"""BVH files: a strict check of the whole file and unit detection, before Blender imports them.
 
-Blender's importer does the real import; this module only answers "is this a complete
-BVH file?" with a clear message, and "what length unit does its skeleton use?".
+Blender's importer does the real import; this module answers "will Blender's importer
+read this file, and is its motion sane?" with a clear message naming the line or frame,
+and "what length unit does its skeleton use?". The limits are core.database's block.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import database
 from .errors import MotionMatchingError
 
 # Length units met in practice (metres per file unit).
@@ -27,6 +29,10 @@ class BVHError(MotionMatchingError):
     pass
 
 
+# The channel names Blender's importer reads (case-insensitive); any other is an error.
+CHANNEL_NAMES = ("xposition", "yposition", "zposition", "xrotation", "yrotation", "zrotation")
+
+
 @dataclass
 class BVHHeader:
     joint_names: list
@@ -37,115 +43,201 @@ class BVHHeader:
     channel_count: int
     frame_count: int
     frame_time_s: float
+    channels: list = field(default_factory=list)   # per joint, its channel names (lower case)
+    motion: np.ndarray = None  # (frames, channel_count) the motion rows, file units and degrees
 
     @property
     def fps(self):
         return 1.0 / self.frame_time_s
 
+    @property
+    def root_position_columns(self):
+        """Columns of the root's X, Y, Z position channels in `motion`, or None without them."""
+        names = self.channels[0] if self.channels else []
+        if not all(axis + "position" in names for axis in "xyz"):
+            return None
+        return [names.index(axis + "position") for axis in "xyz"]
 
-def read_header(path):
-    """Parse and check a BVH file; raises BVHError naming what is wrong.
 
-    Checks braces, CHANNELS counts, that `Frames:` equals the number of motion rows and
-    that every row holds the channel count of finite numbers.
-    """
+def _decode(path):
     try:
         with open(path, "rb") as f:
             raw = f.read()
     except OSError as e:
         raise BVHError(f"Cannot read '{path}': {e.strerror}") from e
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8")
     except UnicodeDecodeError:
-        try:
-            text = raw.decode("latin-1")
-        except UnicodeDecodeError as e:  # pragma: no cover - latin-1 decodes anything
-            raise BVHError(f"'{path}' is not a text file, so not a BVH file") from e
-    lines = text.splitlines()
-    first = next((ln.strip() for ln in lines if ln.strip()), "")
-    if first.upper() != "HIERARCHY":
-        raise BVHError(f"'{path}' is not a BVH file: it must start with HIERARCHY")
+        return raw.decode("latin-1")   # decodes any bytes; a binary file fails on HIERARCHY
 
-    names, parents, offsets, end_sites, end_parents = [], [], [], [], []
-    stack, channel_count = [], 0
-    in_end_site = False
-    i = 0
-    motion_line = None
-    for i, line in enumerate(lines):
-        tokens = line.split()
-        if not tokens:
-            continue
+
+def _floats(tokens, count, what):
+    """`count` finite numbers from `tokens`, or the reason they are not (a str)."""
+    if len(tokens) != count:
+        return f"{what} needs {count} numbers, found {len(tokens)}"
+    try:
+        values = [float(t) for t in tokens]
+    except ValueError:
+        return f"{what} holds a value that is not a number"
+    if not all(np.isfinite(values)):
+        return f"{what} holds NaN or infinite values ({' '.join(tokens)})"
+    return values
+
+
+def _channels(tokens, where):
+    """The channel names (lower case) of a CHANNELS line's tokens; BVHError if malformed."""
+    try:
+        n = int(tokens[1])
+    except (IndexError, ValueError) as e:
+        raise BVHError(f"{where}: CHANNELS needs a count") from e
+    names = [t.lower() for t in tokens[2:]]
+    if len(names) != n:
+        raise BVHError(f"{where}: CHANNELS says {n} but lists {len(names)}")
+    unknown = [t for t, name in zip(tokens[2:], names) if name not in CHANNEL_NAMES]
+    if unknown:
+        raise BVHError(f"{where}: unknown channel '{unknown[0]}' (channels are X/Y/Z position and rotation)")
+    if len(set(names)) != len(names):
+        raise BVHError(f"{where}: a channel is listed twice ({' '.join(tokens[2:])})")
+    rotations = sum(name.endswith("rotation") for name in names)
+    if rotations not in (0, 3):
+        raise BVHError(f"{where}: {rotations} rotation channel(s); a joint has all three or none")
+    return names
+
+
+def _hierarchy(path, lines):
+    """Parse the HIERARCHY of `lines` (tokenised, non-empty: (line number, tokens)).
+    Returns (names, parents, offsets, end sites, end parents, channels, index of MOTION)."""
+    names, parents, offsets, end_sites, end_parents, channels = [], [], [], [], [], []
+    stack = []
+    k = 1
+    while k < len(lines):
+        number, tokens = lines[k]
+        where = f"'{path}' line {number}"
         key = tokens[0].upper()
-        if key in ("ROOT", "JOINT"):
-            if len(tokens) < 2:
-                raise BVHError(f"'{path}' line {i + 1}: {key} without a name")
+        if key in ("ROOT", "JOINT") or (key == "END" and len(tokens) > 1 and tokens[1].upper() == "SITE"):
+            if key == "ROOT" and (stack or names):
+                raise BVHError(f"{where}: a second ROOT (one skeleton per file)")
+            if key != "ROOT" and not stack:
+                raise BVHError(f"{where}: {key} outside a joint")
+            if key != "END" and len(tokens) < 2:
+                raise BVHError(f"{where}: {key} without a name")
+            body = lines[k + 1:k + 4]
+            if len(body) < 2 or body[0][1] != ["{"] or body[1][1][0].upper() != "OFFSET":
+                raise BVHError(f"{where}: {key} must be followed by '{{' and an OFFSET line")
+            offset = _floats(body[1][1][1:], 3, f"'{path}' line {body[1][0]}: OFFSET")
+            if isinstance(offset, str):
+                raise BVHError(offset)
+            if key == "END":
+                end_parents.append(stack[-1])
+                end_sites.append(offset)
+                stack.append(None)
+                k += 3
+                continue
+            if len(body) < 3 or body[2][1][0].upper() != "CHANNELS":
+                raise BVHError(f"{where}: the OFFSET of {key} '{' '.join(tokens[1:])}' must be followed by CHANNELS")
+            channels.append(_channels(body[2][1], f"'{path}' line {body[2][0]}"))
             parents.append(stack[-1] if stack else -1)
             names.append(" ".join(tokens[1:]))
+            offsets.append(offset)
             stack.append(len(names) - 1)
-            offsets.append(None)
-        elif key == "END":
-            in_end_site = True
-            end_parents.append(stack[-1] if stack else -1)
-            end_sites.append(None)
-        elif key == "OFFSET":
-            try:
-                value = [float(t) for t in tokens[1:4]]
-            except ValueError as e:
-                raise BVHError(f"'{path}' line {i + 1}: OFFSET needs 3 numbers") from e
-            if len(value) != 3:
-                raise BVHError(f"'{path}' line {i + 1}: OFFSET needs 3 numbers")
-            if in_end_site:
-                end_sites[-1] = value
-            elif names:
-                offsets[-1] = value
-        elif key == "CHANNELS":
-            try:
-                n = int(tokens[1])
-            except (IndexError, ValueError) as e:
-                raise BVHError(f"'{path}' line {i + 1}: CHANNELS needs a count") from e
-            if len(tokens) - 2 != n:
-                raise BVHError(f"'{path}' line {i + 1}: CHANNELS says {n} but lists {len(tokens) - 2}")
-            channel_count += n
-        elif key == "}":
-            if in_end_site:
-                in_end_site = False
-            elif stack:
-                stack.pop()
-            else:
-                raise BVHError(f"'{path}' line {i + 1}: unbalanced '}}'")
+            k += 4
+            continue
+        if tokens == ["}"]:
+            if not stack:
+                raise BVHError(f"{where}: unbalanced '}}'")
+            stack.pop()
         elif key == "MOTION":
-            motion_line = i
-            break
+            if not names:
+                raise BVHError(f"'{path}' has no ROOT joint")
+            if stack:
+                break
+            return names, parents, offsets, end_sites, end_parents, channels, k
+        else:
+            raise BVHError(f"{where}: unexpected '{' '.join(tokens)[:40]}' in the HIERARCHY")
+        k += 1
     if not names:
         raise BVHError(f"'{path}' has no ROOT joint")
-    if stack or motion_line is None:
-        raise BVHError(f"'{path}' is truncated: the HIERARCHY never ends in a MOTION section")
-    if any(o is None for o in offsets) or any(e is None for e in end_sites):
-        raise BVHError(f"'{path}': a joint has no OFFSET")
+    raise BVHError(f"'{path}' is truncated: the HIERARCHY never ends in a MOTION section")
 
-    header_lines = [ln for ln in lines[motion_line + 1:motion_line + 3]]
+
+def _frames_header(path, lines, k):
+    """(frame count, frame time s) from the two lines after MOTION (as Blender's importer
+    reads them: `Frames: N` and `Frame Time: T`)."""
+    frames = lines[k + 1][1] if k + 1 < len(lines) else []
+    time = lines[k + 2][1] if k + 2 < len(lines) else []
     try:
-        frame_count = int(header_lines[0].split(":")[1])
-        frame_time_s = float(header_lines[1].split(":")[1])
-    except (IndexError, ValueError) as e:
-        raise BVHError(f"'{path}' is truncated: 'Frames:' and 'Frame Time:' must follow MOTION") from e
-    if frame_time_s <= 0.0 or not np.isfinite(frame_time_s):
-        raise BVHError(f"'{path}': Frame Time must be positive, found {frame_time_s}")
-    rows = [ln for ln in lines[motion_line + 3:] if ln.strip()]
-    if len(rows) < frame_count:
-        raise BVHError(f"'{path}' is truncated: Frames says {frame_count} but only {len(rows)} motion rows remain")
-    try:
-        values = np.array(" ".join(rows[:frame_count]).split(), dtype=np.float64)
+        if len(frames) != 2 or frames[0].lower() != "frames:" or len(time) != 3 or \
+                [t.lower() for t in time[:2]] != ["frame", "time:"]:
+            raise ValueError
+        return int(frames[1]), float(time[2])
     except ValueError as e:
-        raise BVHError(f"'{path}': the motion data holds a value that is not a number") from e
-    if values.size != frame_count * channel_count:
-        raise BVHError(f"'{path}' is truncated or malformed: {frame_count} frames x {channel_count} channels "
-                       f"need {frame_count * channel_count} values, found {values.size}")
-    if not np.all(np.isfinite(values)):
-        raise BVHError(f"'{path}': the motion data holds NaN or infinite values")
+        raise BVHError(f"'{path}' is truncated: 'Frames: N' and 'Frame Time: T' must follow MOTION") from e
+
+
+def read_header(path):
+    """Parse and check a whole BVH file, motion included; raises BVHError naming what is
+    wrong (and the line), so that Blender's importer never meets a file it cannot read.
+
+    Checks the structure Blender's importer expects (each ROOT/JOINT/End Site followed by
+    '{', OFFSET and, for joints, CHANNELS), finite OFFSETs, known channel names, that
+    `Frames:` is at least 1 and equals the number of motion rows, that every row holds the
+    channel count of finite numbers, and that the frame time is within the limits
+    (core.database.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S).
+    """
+    text = _decode(path)
+    lines = [(n, ln.split()) for n, ln in enumerate(text.splitlines(), 1) if ln.strip()]
+    if not lines or lines[0][1][0].upper() != "HIERARCHY":
+        raise BVHError(f"'{path}' is not a BVH file: it must start with HIERARCHY")
+    names, parents, offsets, end_sites, end_parents, channels, k = _hierarchy(path, lines)
+    frame_count, frame_time_s = _frames_header(path, lines, k)
+    if frame_count < 1:
+        raise BVHError(f"'{path}' holds no motion (Frames: {frame_count})")
+    problem = database.frame_time_problem(frame_time_s)
+    if problem:
+        raise BVHError(f"'{path}': {problem}")
+    channel_count = sum(len(c) for c in channels)
+    rows = lines[k + 3:]
+    if len(rows) != frame_count:
+        state = "is truncated: " if len(rows) < frame_count else ""
+        raise BVHError(f"'{path}' {state}Frames says {frame_count} but the file holds {len(rows)} motion rows")
+    for number, tokens in rows:
+        if len(tokens) != channel_count:
+            raise BVHError(f"'{path}' line {number}: {len(tokens)} values in a motion row of "
+                           f"{channel_count} channels (is truncated or malformed)")
+    try:
+        motion = np.array([t for _, tokens in rows for t in tokens], dtype=np.float64).reshape(frame_count, -1)
+    except ValueError as e:
+        bad = next(number for number, tokens in rows if isinstance(_floats(tokens, len(tokens), ""), str))
+        raise BVHError(f"'{path}' line {bad}: the motion data holds a value that is not a number") from e
+    bad = database.first_non_finite(motion)
+    if bad is not None:
+        raise BVHError(f"'{path}' line {rows[bad][0]} (frame {bad + 1}): the motion data holds NaN or infinite values")
     return BVHHeader(names, np.array(parents), np.array(offsets, dtype=np.float64),
                      np.array(end_sites, dtype=np.float64).reshape(-1, 3), np.array(end_parents, dtype=int),
-                     channel_count, frame_count, frame_time_s)
+                     channel_count, frame_count, frame_time_s, channels, motion)
+
+
+def check_motion(path, header, metres_per_unit, database_fps, mirror=True):
+    """Raise BVHError naming the file (and the frame) when its motion breaks a limit of
+    core.database: a root jump faster than MAX_ROOT_SPEED_M_S (in metres after the unit
+    scale), or a length whose import or build would not fit in MEMORY_LIMIT_BYTES."""
+    columns = header.root_position_columns
+    if columns is not None:
+        jump = database.first_root_jump(header.motion[:, columns] * metres_per_unit, header.fps)
+        if jump is not None:
+            frame, speed = jump
+            raise BVHError(f"'{path}': the root jumps at {speed:,.1f} m/s between frames {frame} and {frame + 1} "
+                           f"(over {database.MAX_ROOT_SPEED_M_S:g} m/s, faster than a human moves; check the "
+                           f"motion data or the scale)")
+    need = header.frame_count * header.channel_count * database.IMPORT_BYTES_PER_VALUE
+    if need > database.MEMORY_LIMIT_BYTES:
+        raise BVHError(f"'{path}': {header.frame_count:,} frames of {header.channel_count} channels need about "
+                       f"{need / 1e9:.1f} GB to import, over the {database.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; "
+                       f"split the clip")
+    duration_s = (header.frame_count - 1) * header.frame_time_s
+    problem = database.clip_size_problem(duration_s, len(header.joint_names), database_fps, mirror)
+    if problem:
+        raise BVHError(f"'{path}': {problem}")
 
 
 def rest_positions(header):

@@ -16,7 +16,7 @@ from . import features as feat
 from . import fk, gait, npz, quat
 from .errors import MotionMatchingError
 from .sampling import resample_channels
-from .skeleton import Skeleton, check_same_skeleton, find_roles, mirror_indices
+from .skeleton import ROLES, Skeleton, check_same_skeleton, find_roles, mirror_indices
 
 FORMAT_VERSION = 8
 MIN_CLIP_DURATION_S = 1.0
@@ -24,6 +24,22 @@ MIN_CLIP_DURATION_S = 1.0
 CONTACT_HEIGHT_M = 0.06    # toe joint height above the clip's floor
 CONTACT_SPEED_M_S = 0.6    # toe joint horizontal speed
 CONTACT_FILTER_FRAMES = 5
+
+# --- Limits on the motion a database is made of: import (core.bvh) and build check them ---
+MIN_FRAME_TIME_S = 0.001         # source frame times outside [1 ms, 1 s] are a broken header
+MAX_FRAME_TIME_S = 1.0
+MAX_ROOT_SPEED_M_S = 15.0        # root speed between two source frames; a sprinter reaches about 10
+MEMORY_LIMIT_BYTES = 2 * 10**9   # what one import call or one build may take
+# Build peak per database row (a mirrored clip has two rows per frame), per row and per
+# bone, while one clip is processed (forward kinematics, mirroring, features);
+# tests/core/test_bvh.py measures it with tracemalloc and checks that it stays below.
+BUILD_BYTES_PER_ROW = 1000
+BUILD_BYTES_PER_ROW_BONE = 320
+STORED_BYTES_PER_ROW = 600       # the finished database's arrays (and a copy while they are
+STORED_BYTES_PER_ROW_BONE = 20   # concatenated), per row and per bone
+# Blender's BVH importer per motion value (frames x channels), with a margin: Python floats
+# in lists and one keyframe each.
+IMPORT_BYTES_PER_VALUE = 250
 
 
 class DatabaseError(MotionMatchingError):
@@ -39,6 +55,7 @@ class ClipData:
     rotations: np.ndarray       # (F, B, 4) pose-bone quaternions
     root_location: np.ndarray   # (F, 3) pose-bone location of the root bone
     matrix_world: np.ndarray = field(default_factory=lambda: np.eye(4))
+    first_frame: int = 1        # the action's frame of row 0 (for messages)
 
     @property
     def duration_s(self):
@@ -98,6 +115,106 @@ class Database:
     @property
     def nbytes(self):
         return sum(v.nbytes for v in vars(self).values() if isinstance(v, np.ndarray))
+
+
+# ---------------------------------------------------------------------------------------
+# Limits (the block at the top): sane source motion
+
+def frame_time_problem(frame_time_s):
+    """Why a source frame time (s) cannot be right, or None when it is within the limits."""
+    if not np.isfinite(frame_time_s) or not MIN_FRAME_TIME_S <= frame_time_s <= MAX_FRAME_TIME_S:
+        return (f"a frame time of {frame_time_s:g} s ({1.0 / frame_time_s if frame_time_s else float('inf'):g} fps) "
+                f"is outside {MIN_FRAME_TIME_S:g} s to {MAX_FRAME_TIME_S:g} s; fix the file's Frame Time "
+                f"or set the frame rate by hand")
+    return None
+
+
+def first_non_finite(values):
+    """Index of the first row (axis 0) of `values` holding NaN or infinity, or None."""
+    finite = np.isfinite(values.reshape(len(values), -1)).all(axis=1)
+    return None if finite.all() else int(np.argmin(finite))
+
+
+def first_root_jump(positions_m, fps):
+    """(index of the frame after the jump, speed m/s) of the first step between frames of
+    root positions (F, 3) metres faster than MAX_ROOT_SPEED_M_S, or None."""
+    if len(positions_m) < 2:
+        return None
+    speed = np.linalg.norm(np.diff(positions_m, axis=0), axis=1) * fps
+    fast = np.flatnonzero(speed > MAX_ROOT_SPEED_M_S)
+    return None if not len(fast) else (int(fast[0]) + 1, float(speed[fast[0]]))
+
+
+def database_rows(duration_s, fps, mirror):
+    """Rows a clip of `duration_s` seconds takes in a database at `fps` (mirrored: twice)."""
+    return (int(np.floor(duration_s * fps + 1e-6)) + 1) * (2 if mirror else 1)
+
+
+def build_bytes_per_row(bone_count):
+    """Peak bytes per database row while a clip of `bone_count` bones is built."""
+    return BUILD_BYTES_PER_ROW + BUILD_BYTES_PER_ROW_BONE * bone_count
+
+
+def stored_bytes_per_row(bone_count):
+    """Bytes per row of a finished database of `bone_count` bones."""
+    return STORED_BYTES_PER_ROW + STORED_BYTES_PER_ROW_BONE * bone_count
+
+
+def clip_size_problem(duration_s, bone_count, fps, mirror):
+    """Why a clip is too long to build within MEMORY_LIMIT_BYTES, or None."""
+    rows = database_rows(duration_s, fps, mirror)
+    need = rows * build_bytes_per_row(bone_count)
+    if need <= MEMORY_LIMIT_BYTES:
+        return None
+    longest_s = MEMORY_LIMIT_BYTES / (build_bytes_per_row(bone_count) * (2 if mirror else 1) * fps)
+    return (f"it lasts {duration_s:,.0f} s ({rows:,} database rows at {fps:g} Hz), which needs about "
+            f"{need / 1e9:.1f} GB to build, over the {MEMORY_LIMIT_BYTES / 1e9:g} GB limit; clips of "
+            f"{bone_count} bones may last up to {longest_s:,.0f} s: split it, or check its frame rate")
+
+
+def root_world_positions(clip):
+    """(F, 3) world positions of the root bone's head (bone 0), metres."""
+    rest_rot, rest_pos = fk.rest_locals(clip.skeleton)
+    frames = len(clip.root_location)
+    local = rest_pos[0] + quat.mul_vec(np.broadcast_to(rest_rot[0], (frames, 4)), clip.root_location)
+    m = np.asarray(clip.matrix_world, dtype=np.float64)
+    return local @ m[:3, :3].T + m[:3, 3]
+
+
+def check_clip_motion(clip, fps, mirror):
+    """Raise DatabaseError naming the clip (and the frame) when its motion breaks a limit:
+    frame rate, NaN or infinite values, a root jump, or a length that does not fit in memory."""
+    where = f"Clip '{clip.name}'"
+    problem = frame_time_problem(1.0 / clip.fps if clip.fps else float("inf"))
+    if problem:
+        raise DatabaseError(f"{where}: {problem}")
+    for what, values in (("rotation", clip.rotations), ("root location", clip.root_location)):
+        bad = first_non_finite(np.asarray(values))
+        if bad is not None:
+            raise DatabaseError(f"{where} has a NaN or infinite {what} at frame {clip.first_frame + bad}; "
+                                f"fix or delete that key")
+    if not np.all(np.isfinite(clip.matrix_world)) or not np.all(np.isfinite(clip.skeleton.rest)):
+        raise DatabaseError(f"{where}: its object or rest pose holds NaN or infinite values")
+    jump = first_root_jump(root_world_positions(clip), clip.fps)
+    if jump is not None:
+        frame, speed = jump
+        raise DatabaseError(f"{where}: the root jumps at {speed:,.1f} m/s between frames {clip.first_frame + frame - 1} "
+                            f"and {clip.first_frame + frame} (over {MAX_ROOT_SPEED_M_S:g} m/s, faster than a "
+                            f"human moves); fix that frame or remove the clip")
+    problem = clip_size_problem(clip.duration_s, clip.skeleton.bone_count, fps, mirror)
+    if problem:
+        raise DatabaseError(f"{where}: {problem}")
+
+
+def check_total_size(clips, fps, mirror):
+    """Raise DatabaseError when all clips together do not fit in MEMORY_LIMIT_BYTES."""
+    rows = [database_rows(c.duration_s, fps, mirror) for c in clips]
+    bones = clips[0].skeleton.bone_count
+    need = 2 * sum(rows) * stored_bytes_per_row(bones) + max(rows) * build_bytes_per_row(bones)
+    if need > MEMORY_LIMIT_BYTES:
+        raise DatabaseError(f"{len(clips)} clips make {sum(rows):,} database rows at {fps:g} Hz, which need about "
+                            f"{need / 1e9:.1f} GB to build, over the {MEMORY_LIMIT_BYTES / 1e9:g} GB limit; "
+                            f"build from fewer clips or at a lower database rate")
 
 
 # ---------------------------------------------------------------------------------------
@@ -263,7 +380,8 @@ def _on_reference(clip, first):
         return clip
     rotations, location = retarget.to_reference_skeleton(clip.skeleton, clip.matrix_world, clip.rotations,
                                                          clip.root_location, first.skeleton, first.matrix_world)
-    return ClipData(clip.name, clip.fps, first.skeleton, rotations, location, np.array(first.matrix_world))
+    return ClipData(clip.name, clip.fps, first.skeleton, rotations, location, np.array(first.matrix_world),
+                    clip.first_frame)
 
 
 def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progress=None):
@@ -273,6 +391,9 @@ def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progr
     """
     if not clips:
         raise DatabaseError("No clips to build from: import BVH motion or select armatures with actions")
+    for clip in clips:
+        check_clip_motion(clip, fps, mirror)
+    check_total_size(clips, fps, mirror)
     reference = clips[0].skeleton
     clips = [_on_reference(clip, clips[0]) for clip in clips]
     for clip in clips:
@@ -356,18 +477,27 @@ def save(db, path):
 
 
 # What np.load and the checks below raise for a missing, truncated, corrupt or foreign file.
-CACHE_READ_ERRORS = (OSError, EOFError, KeyError, TypeError, ValueError, zipfile.BadZipFile)
+CACHE_READ_ERRORS = (OSError, EOFError, KeyError, TypeError, ValueError, IndexError, zipfile.BadZipFile)
 
 
-def load(path, expected_key=None):
-    """The Database in `path`, or None if it is missing, corrupt, foreign or stale."""
+class CacheError(ValueError):
+    """A cache file that must not be used; the message says why."""
+
+
+def read(path, expected_key=None):
+    """(Database, None) from the cache file `path`; (None, None) when there is no file;
+    (None, reason) when the file is damaged, of another format version or key, or fails
+    the consistency checks (_check_consistent): such a file must be rebuilt."""
+    if not os.path.isfile(path):
+        return None, None
     try:
         with np.load(path, allow_pickle=False) as data:
-            if int(data["format_version"]) != FORMAT_VERSION:
-                return None
+            version = int(data["format_version"])
+            if version != FORMAT_VERSION:
+                raise CacheError(f"format version {version}, this add-on writes {FORMAT_VERSION}")
             key = str(data["key"])
             if expected_key is not None and key != expected_key:
-                return None
+                raise CacheError(f"it holds the database {key[:8]}..., not {expected_key[:8]}...")
             fields = {}
             for name in Database.__dataclass_fields__:
                 if name in ("roles", "key"):
@@ -378,19 +508,53 @@ def load(path, expected_key=None):
             roles = {str(r): int(b) for r, b in zip(data["role_names"], data["role_bones"])}
         db = Database(roles=roles, key=key, **fields)
         _check_consistent(db)
-        return db
-    except CACHE_READ_ERRORS:  # a truncated, corrupt or foreign file is ignored and rebuilt
-        return None
+        return db, None
+    except CacheError as e:
+        return None, str(e)
+    except CACHE_READ_ERRORS as e:   # truncated, corrupt or foreign
+        return None, f"unreadable ({type(e).__name__}: {str(e)[:80]})"
+
+
+def load(path, expected_key=None):
+    """The Database in `path`, or None if it is missing, corrupt, foreign or stale."""
+    return read(path, expected_key)[0]
 
 
 def _check_consistent(db):
-    n = db.frame_count
-    if db.features.shape != (n, feat.FEATURE_SIZE) or db.rotations.shape[:2] != (n, len(db.bone_names)):
-        raise ValueError("inconsistent database arrays")
-    if len(db.clip_starts) != len(db.clip_names) + 1 or db.clip_starts[-1] != n:
-        raise ValueError("inconsistent clip table")
-    if not np.all(np.isfinite(db.features)):
-        raise ValueError("non-finite features")
+    """Raise CacheError unless every array of `db` has its shape, finite values and
+    in-range indices (what the search and the bake index with)."""
+    n, bones = db.frame_count, len(db.bone_names)
+    clips = len(db.clip_names)
+    shapes = {"rotations": (n, bones, 4), "bone0_position": (n, 3), "bone0_rotation": (n, 4),
+              "root_position": (n, 2), "root_heading": (n,), "root_velocity": (n, 2),
+              "root_angular_velocity": (n,), "features": (n, feat.FEATURE_SIZE),
+              "feature_mean": (feat.FEATURE_SIZE,), "feature_scale": (feat.FEATURE_SIZE,), "contacts": (n, 2),
+              "toe_height": (n, 2), "toe_speed": (n, 2), "gait": (n,), "candidate": (n,), "clip_index": (n,),
+              "frame_index": (n,), "parents": (bones,), "rest": (bones, 4, 4), "clip_starts": (clips + 1,),
+              "clip_mirrored": (clips,), "clip_source_fps": (clips,)}
+    for name, shape in shapes.items():
+        if getattr(db, name).shape != shape:
+            raise CacheError(f"{name} has the shape {getattr(db, name).shape}, expected {shape}")
+    for name in shapes:
+        value = getattr(db, name)
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            raise CacheError(f"{name} holds NaN or infinite values")
+    if n == 0 or not np.any(db.candidate):
+        raise CacheError("it holds no candidate frames")
+    if not np.all(db.feature_scale > 0) or not np.all(db.clip_source_fps > 0) or db.fps <= 0:
+        raise CacheError("a scale or frame rate is not positive")
+    if not all(-1 <= p < i for i, p in enumerate(db.parents)):
+        raise CacheError("a bone's parent index is out of range")
+    if not set(ROLES) <= set(db.roles) or not all(0 <= b < bones for b in db.roles.values()):
+        raise CacheError(f"the bone roles {db.roles} do not index its {bones} bones")
+    starts = db.clip_starts
+    if starts[0] != 0 or starts[-1] != n or np.any(np.diff(starts) <= 0):
+        raise CacheError("its clip table is out of order")
+    if np.any(db.clip_index != np.repeat(np.arange(clips), np.diff(starts))) or \
+            np.any(db.frame_index != np.arange(n) - starts[db.clip_index]):
+        raise CacheError("its clip and frame indices do not match the clip table")
+    if not np.all(np.isin(db.gait, (gait.STAND, gait.WALK, gait.RUN))):
+        raise CacheError("a gait label is out of range")
 
 
 def cache_path(directory, key):

@@ -56,18 +56,19 @@ class MOTION_MATCHING_OT_import_mocap(bpy.types.Operator, ImportHelper):
     def execute(self, context):
         paths = self.paths()
         scale = self.scale if self.scale_mode == 'MANUAL' else None
+        settings = context.scene.motion_matching
         wm = context.window_manager
         wm.progress_begin(0, 100)
         try:
             imported = mocap.import_bvh_files(context, paths, scale,
                                               self.fps if self.fps_mode == 'MANUAL' else None,
-                                              progress=lambda f: wm.progress_update(int(100 * f)))
+                                              progress=lambda f: wm.progress_update(int(100 * f)),
+                                              database_fps=settings.database_fps, mirror=settings.use_mirror)
         except MotionMatchingError as e:
             self.report({'ERROR'}, f"{e}. Nothing was imported.")
             return {'CANCELLED'}
         finally:
             wm.progress_end()
-        settings = context.scene.motion_matching
         settings.source_collection = mocap.database_collection(context.scene)
         units = sorted({unit for _, unit, _ in imported})
         self.report({'INFO'}, f"Imported {len(imported)} clip(s) into '{mocap.DATABASE_COLLECTION}' "

@@ -152,6 +152,103 @@ def short_clip(lines, motion):
     return lines[:motion + 1] + ["Frames: 20", lines[motion + 2]] + lines[motion + 3:motion + 23]
 
 
+# --- bad data: import, build, cache (rows in their sections below) ---------------------------
+
+def motion_row(row, edit):
+    """A walk_with edit: motion row `row` (0-based) replaced by edit(values) (a list of str)."""
+    def lines_edit(lines, motion):
+        lines = list(lines)
+        lines[motion + 3 + row] = " ".join(edit(lines[motion + 3 + row].split()))
+        return lines
+    return lines_edit
+
+
+def header_line(prefix, replacement):
+    """A walk_with edit: the first line starting with `prefix` (stripped) replaced."""
+    def lines_edit(lines, motion):
+        k = next(i for i, line in enumerate(lines) if line.strip().startswith(prefix))
+        return lines[:k] + [replacement(lines[k])] + lines[k + 1:]
+    return lines_edit
+
+
+def import_bad_walk(edit):
+    """Act: the walk edited by `edit`, as Bad.bvh next to a good file, in one import call."""
+    return lambda t: with_good(t, t.bvh("Bad.bvh", t.walk_with(edit)))
+
+
+def long_walk(lines, motion):
+    """The walk's rows repeated to 5,000 one-second frames (83 minutes)."""
+    rows = lines[motion + 3:]
+    return lines[:motion + 1] + ["Frames: 5000", "Frame Time: 1"] + (rows * 33)[:5000]
+
+
+def import_with_failing_importer(t):
+    """Blender's importer makes a half armature of Bad.bvh and fails (a file the add-on's
+    reader passes but Blender cannot import): what the call made must all go."""
+    mocap = t.addon.bridge.mocap
+    real = mocap._import_one
+
+    def failing(context, path, factor):
+        made = real(context, path, factor)
+        if path.endswith("Bad.bvh"):
+            raise mocap.bvh.BVHError(f"Blender's BVH importer failed on '{path}' (simulated after it made "
+                                     f"{len(made)} object(s))")
+        return made
+    mocap._import_one = failing
+    try:
+        shutil.copy(WALK, t.tmp_path / "Bad.bvh")
+        with_good(t, t.tmp_path / "Bad.bvh")
+    finally:
+        mocap._import_one = real
+
+
+def walk_curve(data_path_end, index):
+    ob = bpy.data.objects["Male2_B9_WalkTurnLeft90"]
+    bag = ob.animation_data.action.layers[0].strips[0].channelbag(ob.animation_data.action_slot)
+    return next(fc for fc in bag.fcurves if fc.data_path.endswith(data_path_end) and fc.array_index == index)
+
+
+def setup_key(data_path_end, index, key, change):
+    """The walk imported, key `key` of one of its F-curves changed by change(value)."""
+    def setup(t):
+        import_clips(WALK)
+        point = walk_curve(data_path_end, index).keyframe_points[key]
+        point.co = (point.co[0], change(point.co[1]))
+        select()
+    return setup
+
+
+def damaged_cache(damage):
+    """The baking scene's cache file replaced by a damaged copy of its database, and the
+    database dropped from memory, so that Build Database reads the file."""
+    def setup(t):
+        import dataclasses
+        store, database = t.addon.bridge.store, t.addon.core.database
+        cache_dir = t.addon.preferences.cache_directory()
+        db = store.get(t.settings.database_key, cache_dir)
+        path = database.cache_path(cache_dir, db.key)
+        if damage == "nan_rotations":
+            rotations = db.rotations.copy()
+            rotations[100, 3] = np.nan
+            database.save(dataclasses.replace(db, rotations=rotations), path)
+        elif damage == "role_out_of_range":
+            database.save(dataclasses.replace(db, roles={**db.roles, "left_toe": len(db.bone_names) + 5}), path)
+        else:
+            database.save(db, path)
+            with np.load(path) as data:
+                arrays = dict(data)
+            arrays["format_version"] = np.array(database.FORMAT_VERSION - 1)
+            np.savez(path, **arrays)
+        store.clear()
+        select()                      # Build Database then reads the database collection
+    return setup
+
+
+def build_and_bake(t):
+    build(t)
+    bake(t)
+
+
 def add_cube(name="Cube"):
     bpy.ops.mesh.primitive_cube_add()
     ob = bpy.context.active_object
@@ -220,6 +317,27 @@ ROWS = [
         lambda t: with_good(t, t.bvh("Bad.bvh", "This is a text file about walking.\n")), ("is not a bvh file",)),
     Row("import_binary_file", 'empty', nothing,
         lambda t: with_good(t, t.bvh("Bad.bvh", b"\x89PNG\r\n\x1a\n\x00\x00binary")), ("is not a bvh file",)),
+    Row("import_frames_zero", 'empty', nothing,
+        import_bad_walk(lambda lines, m: lines[:m + 1] + ["Frames: 0", lines[m + 2]]),
+        ("bad.bvh", "holds no motion (frames: 0)")),
+    Row("import_offset_nan", 'empty', nothing, import_bad_walk(header_line("OFFSET", lambda _: "OFFSET nan 0 0")),
+        ("bad.bvh", "offset holds nan")),
+    Row("import_unknown_channel", 'empty', nothing,
+        import_bad_walk(header_line("CHANNELS 3", lambda line: line.replace("Xrotation", "Wrotation"))),
+        ("bad.bvh", "unknown channel 'wrotation'")),
+    Row("import_wrong_value_count_in_a_row", 'empty', nothing, import_bad_walk(motion_row(10, lambda v: v[:-1])),
+        ("bad.bvh", "68 values in a motion row of 69 channels")),
+    Row("import_frame_time_500_s", 'empty', nothing,
+        import_bad_walk(header_line("Frame Time", lambda _: "Frame Time: 500")),
+        ("bad.bvh", "frame time of 500 s", "outside 0.001 s to 1 s")),
+    Row("import_nan_in_motion", 'empty', nothing, import_bad_walk(motion_row(40, lambda v: ["nan"] + v[1:])),
+        ("bad.bvh", "frame 41", "nan or infinite")),
+    Row("import_root_jump", 'empty', nothing, import_bad_walk(motion_row(98, lambda v: ["1000000"] + v[1:])),
+        ("bad.bvh", "root jumps", "between frames 98 and 99", "over 15 m/s")),
+    Row("import_clip_too_long_for_memory", 'empty', nothing, import_bad_walk(long_walk),
+        ("bad.bvh", "over the 2 gb limit", "split it")),
+    Row("import_blender_importer_fails", 'empty', nothing, import_with_failing_importer,
+        ("blender's bvh importer failed on", "bad.bvh")),
     # --- Build --------------------------------------------------------------------------
     Row("build_nothing", 'empty', nothing, build, ("no motion to build from",)),
     Row("build_mesh_selected", 'empty',
@@ -235,6 +353,21 @@ ROWS = [
     Row("build_clips_of_different_skeletons", 'empty',
         lambda t: (import_clips(WALK, CMU_CLIP), select()), build, ("has another skeleton than", "missing bones")),
     Row("build_missing_role", 'empty', setup_missing_role, build, ("no bone for role 'left_toe'",)),
+    Row("build_nan_key", 'empty', setup_key("].location", 0, 29, lambda v: float("nan")), build,
+        ("clip 'male2_b9_walkturnleft90'", "nan or infinite root location at frame 30")),
+    Row("build_root_jump_key", 'empty', setup_key("].location", 0, 49, lambda v: v + 1000.0), build,
+        ("clip 'male2_b9_walkturnleft90'", "root jumps", "between frames 49 and 50")),
+    Row("build_source_rate_5000_fps", 'empty',
+        lambda t: (import_clips(WALK), bpy.data.objects["Male2_B9_WalkTurnLeft90"].__setitem__(
+            "motion_matching_fps", 5000.0), select()), build,
+        ("clip 'male2_b9_walkturnleft90'", "outside 0.001 s to 1 s")),
+    # --- Cache (a damaged file is deleted and rebuilt; the bake after it works) -------------
+    Row("cache_nan_rotations", 'baking', damaged_cache("nan_rotations"), build_and_bake,
+        ("cache file", "rotations holds nan", "rebuilt"), level='WARNING', unchanged=False),
+    Row("cache_role_out_of_range", 'baking', damaged_cache("role_out_of_range"), build_and_bake,
+        ("cache file", "bone roles", "rebuilt"), level='WARNING', unchanged=False),
+    Row("cache_old_version", 'baking', damaged_cache("old_version"), build_and_bake,
+        ("cache file", "format version", "rebuilt"), level='WARNING', unchanged=False),
     # --- Bake ---------------------------------------------------------------------------
     Row("bake_no_target", 'baking', set_setting(target=None), bake, ("no target",)),
     Row("bake_no_path", 'baking', set_setting(path=None), bake, ("no path",)),

@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from core import bvh
+from core import bvh, database
 
 DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "mocap"
 WALK = DATA / "accad_male2" / "Male2_B9_WalkTurnLeft90.bvh"   # centimetres
@@ -64,3 +64,129 @@ def test_missing_and_binary_files(tmp_path):
     (tmp_path / "b.bvh").write_bytes(bytes(range(256)) * 4)
     with pytest.raises(bvh.BVHError, match="not a BVH file"):
         bvh.read_header(str(tmp_path / "b.bvh"))
+
+
+# --- the whole file is read as Blender's importer will, and its motion must be sane ---------
+
+def _set_row(text, row, edit):
+    """The text with motion row `row` (0-based) replaced by edit(values)."""
+    head, motion = text.split("MOTION\n")
+    lines = motion.splitlines()
+    values = lines[2 + row].split()
+    lines[2 + row] = " ".join(edit(values))
+    return head + "MOTION\n" + "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda t: re.sub(r"Frames:\s*152", "Frames: 0", t).split("Frame Time")[0] + "Frame Time: 0.0333333\n",
+     r"holds no motion \(Frames: 0\)"),
+    (lambda t: t.replace("OFFSET", "OFFSET nan", 1).replace("OFFSET nan ", "OFFSET nan 0 0 #", 1),
+     "OFFSET needs 3 numbers|OFFSET holds NaN"),
+    (lambda t: re.sub(r"OFFSET\s+\S+\s+\S+\s+\S+", "OFFSET nan 0 0", t, count=2), r"line \d+: OFFSET holds NaN"),
+    (lambda t: t.replace("Xrotation", "Wrotation", 1), "unknown channel 'Wrotation'"),
+    (lambda t: t.replace("Zrotation Xrotation Yrotation", "Zrotation Zrotation Yrotation", 1), "listed twice"),
+    (lambda t: _set_row(t, 10, lambda v: v[:-1]), r"line \d+: 68 values in a motion row of 69 channels"),
+    (lambda t: t + " ".join(["0"] * 69) + "\n", "Frames says 152 but the file holds 153 motion rows"),
+    (lambda t: re.sub(r"Frame Time:\s*\S+", "Frame Time: 500", t), r"frame time of 500 s .* outside 0.001 s to 1 s"),
+    (lambda t: re.sub(r"Frame Time:\s*\S+", "Frame Time: 0.00001", t), "outside 0.001 s to 1 s"),
+    (lambda t: re.sub(r"Frame Time:\s*\S+", "Frame Time: 0", t), "outside 0.001 s to 1 s"),
+    (lambda t: _set_row(t, 40, lambda v: ["inf"] + v[1:]), r"\(frame 41\): the motion data holds NaN or infinite"),
+    (lambda t: t.replace("ROOT Hips", "ROOT Hips\n{\n}\nROOT Other", 1), "a second ROOT|must be followed"),
+    (lambda t: t.replace("Frame Time", "Frame Tim", 1), "'Frames: N' and 'Frame Time: T' must follow MOTION"),
+])
+def test_blender_importer_failures_are_caught_first(tmp_path, mutate, message):
+    """Files Blender's importer fails on (with a traceback) or misreads: the add-on's reader
+    says what is wrong, with the line or frame."""
+    path = tmp_path / "bad.bvh"
+    path.write_text(mutate(WALK.read_text()))
+    with pytest.raises(bvh.BVHError, match=message):
+        bvh.read_header(str(path))
+
+
+def test_motion_is_kept_for_the_checks():
+    header = bvh.read_header(str(WALK))
+    assert header.motion.shape == (152, 69) and header.channels[0][:3] == ["xposition", "yposition", "zposition"]
+    assert header.root_position_columns == [0, 1, 2]
+    bvh.check_motion(str(WALK), header, 0.01, 30.0)            # the real walk passes
+
+
+def test_a_root_jump_names_the_frames(tmp_path):
+    path = tmp_path / "glitch.bvh"
+    path.write_text(_set_row(WALK.read_text(), 99, lambda v: ["1000000"] + v[1:]))
+    header = bvh.read_header(str(path))
+    with pytest.raises(bvh.BVHError, match=r"root jumps at [\d,.]+ m/s between frames 99 and 100 \(over 15 m/s"):
+        bvh.check_motion(str(path), header, 0.01, 30.0)
+    # The same step is fine in a file a hundred thousand times smaller (checked after the scale).
+    bvh.check_motion(str(path), header, 1e-7, 30.0)
+
+
+def test_clips_too_long_for_memory_are_refused_before_import():
+    header = bvh.read_header(str(WALK))
+    header.frame_count = 20_000_000
+    with pytest.raises(bvh.BVHError, match=r"GB to import, over the 2 GB limit"):
+        bvh.check_motion(str(WALK), header, 0.01, 30.0)
+    problem = database.clip_size_problem(76_000.0, 22, 30.0, True)
+    assert "over the 2 GB limit" in problem and "may last up to" in problem
+    assert database.clip_size_problem(3600.0, 22, 30.0, True) is None      # an hour in one clip builds
+
+
+# --- build: the same limits on clips read from armatures (F-curves edited in the scene) ------
+
+def _clip(**changes):
+    from test_matching import walking_clip
+    from test_skeleton_fk_features import leg_rig
+    clip = walking_clip(leg_rig(), "walk", 1.3, 0.0, seconds=2.0)
+    for name, value in changes.items():
+        setattr(clip, name, value)
+    return clip
+
+
+def test_build_refuses_non_finite_and_jumping_clips_naming_the_frame():
+    clip = _clip()
+    rotations = clip.rotations.copy()
+    rotations[12, 3, 0] = np.nan
+    with pytest.raises(database.DatabaseError, match=r"Clip 'walk' has a NaN or infinite rotation at frame 13"):
+        database.build([_clip(rotations=rotations)])
+    location = clip.root_location.copy()
+    location[30] += 1e6
+    with pytest.raises(database.DatabaseError, match=r"root jumps at .* between frames 30 and 31"):
+        database.build([_clip(root_location=location, first_frame=1)])
+    with pytest.raises(database.DatabaseError, match=r"frame time of 0.002 s \(500 fps\)|outside 0.001 s"):
+        database.build([_clip(fps=0.002)])
+
+
+@pytest.mark.parametrize("bones", [10, 40])
+def test_build_memory_per_row_stays_below_the_limit_used(bones):
+    """The build's peak (tracemalloc) per database row is below build_bytes_per_row, the
+    figure the clip-length limit is computed from (and the stored arrays below theirs), for
+    the 10-bone leg rig and the same with 30 extra spine bones."""
+    import tracemalloc
+    from test_matching import walking_clip
+    from test_skeleton_fk_features import leg_rig
+    rig = leg_rig()
+    if bones > rig.bone_count:
+        rig = _with_extra_bones(rig, bones - rig.bone_count)
+    clip = walking_clip(rig, "walk", 1.3, 0.2, seconds=40.0)
+    tracemalloc.start()
+    try:
+        db = database.build([clip], 30.0, mirror=True)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak / db.frame_count < database.build_bytes_per_row(bones), peak / db.frame_count
+    assert db.nbytes / db.frame_count < database.stored_bytes_per_row(bones)
+
+
+def _with_extra_bones(rig, count):
+    """The rig with a chain of `count` more bones above its spine."""
+    from core import skeleton
+    rest = list(rig.rest)
+    names, parents, lengths = list(rig.names), list(rig.parents), list(rig.lengths)
+    for k in range(count):
+        m = np.array(rig.rest[1])
+        m[2, 3] += 0.3 + 0.01 * k
+        rest.append(m)
+        names.append(f"Extra{k}")
+        parents.append(1 if k == 0 else len(names) - 2)
+        lengths.append(0.01)
+    return skeleton.Skeleton(names, np.array(parents), np.array(rest), np.array(lengths))
