@@ -105,6 +105,8 @@ def parse_args(argv):
     parser.add_argument("--frame-start", type=int, default=1, help="first frame of the baked action")
     parser.add_argument("--fps", type=int, help="scene frame rate the action is keyed at (default 24)")
     parser.add_argument("--no-foot-locking", action="store_true", help="do not pin planted feet")
+    parser.add_argument("--max-duration", type=seconds_at_least_0, metavar="SECONDS",
+                        help="cap on the baked length (default 0: automatic, from the path's length and speed)")
     parser.add_argument("--cache-dir", metavar="DIR", help="motion database cache directory to use")
     parser.add_argument("--preview", metavar="DIR",
                         help="also render a contact sheet of the result into DIR (Workbench)")
@@ -257,9 +259,18 @@ def rigify_rig(scene, name):
     return rig
 
 
+def seconds_at_least_0(text):
+    """argparse type of --max-duration: seconds, 0 or more."""
+    value = float(text)
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 0 (automatic) or a number of seconds")
+    return value
+
+
 def apply_settings(settings, args):
     for prop, value in (("speed", args.speed), ("speed_mode", args.speed_mode),
-                        ("direction_mode", args.direction_mode), ("trajectory_mode", args.trajectory_mode)):
+                        ("direction_mode", args.direction_mode), ("trajectory_mode", args.trajectory_mode),
+                        ("max_duration", args.max_duration)):
         if value is not None:
             setattr(settings, prop, value)
     settings.frame_start = args.frame_start
