@@ -180,18 +180,20 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     norm = db.normalised_features
     times = feat.FUTURE_TIMES_S
     # A frame costs what the frames it leads to before the next search cost: a stand that
-    # a run starts from is a run's frame for a walking path.
-    # (float32, as the search's features: one cheap pass over the rows per search)
-    gait_costs = {g: (settings.gait_cost * gait.mismatch_ahead(g, db.gait, db.clip_index, search_frames))
-                  .astype(np.float32) for g in (gait.STAND, gait.WALK, gait.RUN)}
-    last_played = np.full(db.frame_count, -1e9, np.float32)   # frame at which each row was last played
-    repetition_frames = np.float32(settings.repetition_window_s * fps)
+    # a run starts from is a run's frame for a walking path. Prepared once per gait for the
+    # index (core.search.RowCost: the search bounds whole boxes of frames by their least
+    # cost); the repetition cost is a sparse addition per search, on the rows played lately.
+    gait_costs = {g: index.row_cost(settings.gait_cost * gait.mismatch_ahead(g, db.gait, db.clip_index,
+                                                                             search_frames))
+                  for g in (gait.STAND, gait.WALK, gait.RUN)}
+    repetition_frames = float(np.float32(settings.repetition_window_s * fps))
     repetition_cost = np.float32(settings.repetition_cost)
 
     def row_costs(frame, speed_m_s):
         cost = gait_costs[int(gait.desired_gait(speed_m_s))]
-        if settings.repetition_cost > 0.0:
-            cost = cost + repetition_cost * ((np.float32(frame) - last_played) < repetition_frames)
+        if settings.repetition_cost > 0.0 and rows:
+            # rows[k] played at frame k: the ones within the window (frame - k < window)
+            cost = cost.plus(rows[max(0, int(np.floor(frame - repetition_frames)) + 1):], repetition_cost)
         return cost
 
     position = np.array(start_position, dtype=np.float64)[:2]
@@ -256,7 +258,6 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     end_tangent = path.tangent_at(path.length)
     for frame in range(max_frames):
         rows.append(row)
-        last_played[row] = frame
         positions.append(position.copy())
         headings.append(heading)
         progress_s.append(s)
@@ -322,7 +323,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             if record:
                 queries.append((np.array(query, dtype=np.float32), exclude))
             searches += 1
-            current_cost = float(np.sum((norm[next_row] - query) ** 2)) + float(extra[next_row]) \
+            current_cost = float(np.sum((norm[next_row] - query) ** 2)) + extra.at(next_row) \
                 if db.candidate[next_row] and not forced and not stalled else np.inf
             better = best >= 0 and best_cost < (1.0 - settings.transition_margin) * current_cost
             if better and np.isfinite(current_cost) and waited < wait_frames and \

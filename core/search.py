@@ -35,7 +35,15 @@ method computes a row's cost with ``squared_distance`` on the same float32 row (
 whatever the batch shape), and lower bounds are only compared with a relative slack, so the
 pruning can never drop the true nearest row.
 
-A 'boxes' index marks excluded rows in a buffer during a query: one query at a time per index.
+Row costs: a query may add a non-negative cost per frame to the matching cost (the matcher's
+gait and repetition costs), as a RowCost prepared once for the index (SearchIndex.row_cost:
+its per-row values and per-box minima) plus a few sparse extra costs per query
+(RowCost.plus, the frames played lately). The boxes add each box's minimum prepared cost to
+its lower bound (still a lower bound: no row of the box costs less), and re-cost the rows they
+scan with both parts; the brute scan ranks by distance plus cost. So every method returns
+the row that a full scan of distance + cost returns, without an O(N) pass per query.
+
+A query marks excluded rows and sparse costs in a buffer: one query at a time per index.
 """
 
 import numpy as np
@@ -112,6 +120,52 @@ def _smallest(values, k):
     return np.argpartition(values, k)[:k]
 
 
+class RowCost:
+    """A non-negative cost per frame added to the matching cost, prepared for one index.
+
+    Made by SearchIndex.row_cost (O(N) once); `plus` adds sparse costs on a few frames
+    (O(K), per query). A frame costs float32(dense[frame] + sparse[frame]).
+    """
+
+    def __init__(self, index, per_frame, compact, boxed=None, small_min=None, large_min=None,
+                 sparse_frames=None, sparse_costs=None):
+        self.index = index
+        self.per_frame = per_frame          # (N,) float32 dense cost per frame
+        self.compact = compact              # (M,) float32 dense cost per candidate row
+        self.compact_max = float(compact.max(initial=0.0))
+        self.boxed = boxed                  # (S, small) float32 per small box ('boxes'; 0 on padding)
+        self.small_min = small_min          # (L, per_large) float32 minimum per small box, or None
+        self.large_min = large_min          # (L,) float32 minimum per large box, or None
+        self.sparse_frames = np.zeros(0, np.int64) if sparse_frames is None else sparse_frames  # (K,) ascending
+        self.sparse_costs = np.zeros(0, np.float32) if sparse_costs is None else sparse_costs   # (K,) float32
+        self._shared = {}                   # per dense part: 'brute_base', row norms + compact
+
+    def plus(self, frames, cost):
+        """This cost with `cost` (scalar >= 0) added once on each of frames (K,) (repeats count once)."""
+        if len(self.sparse_frames):
+            raise ValueError("plus() applies to a RowCost without sparse costs")
+        frames = np.unique(np.asarray(frames, np.int64))
+        out = RowCost(self.index, self.per_frame, self.compact, self.boxed, self.small_min, self.large_min,
+                      frames, np.full(len(frames), cost, np.float32))
+        out.compact_max = self.compact_max
+        out._shared = self._shared
+        return out
+
+    def at(self, frame):
+        """The cost (float) of one frame, as the search adds it."""
+        extra = np.float32(0.0)
+        k = int(np.searchsorted(self.sparse_frames, frame))
+        if k < len(self.sparse_frames) and self.sparse_frames[k] == frame:
+            extra = self.sparse_costs[k]
+        return float(self.per_frame[frame] + extra)
+
+    def dense(self):
+        """(N,) float32 cost per frame, both parts (for checks and the brute reference)."""
+        out = self.per_frame.copy()
+        out[self.sparse_frames] = self.per_frame[self.sparse_frames] + self.sparse_costs
+        return out
+
+
 class SearchIndex:
     """Exact nearest-neighbour index over motion-matching features.
 
@@ -140,6 +194,7 @@ class SearchIndex:
         self.frames = np.flatnonzero(mask)
         self.rows = np.ascontiguousarray(features[self.frames])
         self._row_norms = None
+        self._scan_cost = None
         if method == "auto":
             method = "brute" if len(self.frames) <= AUTO_BRUTE_MAX_ROWS else "boxes"
         if method == "kdtree":
@@ -188,29 +243,59 @@ class SearchIndex:
 
     # -- queries -----------------------------------------------------------------------
 
+    def row_cost(self, cost_per_frame):
+        """RowCost of cost_per_frame (N,) >= 0 for this index (prepared once, O(N))."""
+        per_frame = np.ascontiguousarray(cost_per_frame, dtype=np.float32).reshape(self.num_frames)
+        compact = per_frame[self.frames]
+        boxed = small_min = large_min = None
+        if self.method == "boxes":
+            padded = np.zeros(self._penalty.shape, np.float32)
+            padded[:len(compact)] = compact
+            boxed = padded.reshape(-1, self._small)
+            # Padding rows (cost 0) are never returned (penalty +inf), so leave them out of the minima.
+            valid = (np.arange(len(padded)) < len(compact)).reshape(boxed.shape)
+            small_min = np.where(valid, boxed, np.inf).min(axis=1)
+            small_min = np.where(np.isfinite(small_min), small_min, 0.0).astype(np.float32)
+            small_min = small_min.reshape(self._small_ids.shape)
+            large_min = small_min.min(axis=1)
+        return RowCost(self, per_frame, compact, boxed, small_min, large_min)
+
     def nearest(self, query, exclude=(), row_cost=None):
         """Best frame for query (D,): (frame index int, cost float), or (-1, inf).
 
         exclude: half-open frame ranges ((start, stop), ...) never returned.
-        row_cost: optional (N,) non-negative cost per frame added to its matching cost (the
-        matcher's gait and repetition costs); with it every method scans by brute force
-        (the exact result; its bounds stay lower bounds, but one scan is cheap at this size).
+        row_cost: optional non-negative cost per frame added to its matching cost (the
+        matcher's gait and repetition costs): a RowCost of this index (row_cost(), plus()),
+        or an (N,) array (prepared on the fly: O(N)). The 'kdtree' method scans by brute
+        force when given one.
         """
         query = np.asarray(query, dtype=np.float32).reshape(self.num_features)
         if len(self.frames) == 0:
             return -1, float("inf")
         ranges = self._compact_ranges(exclude)
-        if row_cost is not None:
-            row, cost = self._nearest_brute(query, ranges, np.asarray(row_cost, np.float32)[self.frames])
-        elif self.method == "brute":
-            row, cost = self._nearest_brute(query, ranges)
-        elif self.method == "boxes":
-            row, cost = self._nearest_boxes(query, ranges)
+        if row_cost is not None and not isinstance(row_cost, RowCost):
+            row_cost = self.row_cost(row_cost)
+        if row_cost is not None and row_cost.index is not self:
+            raise ValueError("row_cost was prepared for another SearchIndex")
+        if self.method == "boxes":
+            row, cost = self._nearest_boxes(query, ranges, row_cost)
+        elif self.method == "brute" or row_cost is not None:
+            row, cost = self._nearest_brute(query, ranges, row_cost)
         else:
             row, cost = self._nearest_kdtree(query, ranges)
         if row < 0 or not np.isfinite(cost):
             return -1, float("inf")
         return int(self.frames[row]), float(cost)
+
+    def _sparse_rows(self, row_cost):
+        """Compact rows (K',) and costs (K',) of row_cost's sparse part on candidate rows."""
+        frames = row_cost.sparse_frames
+        if not len(frames):
+            return frames, row_cost.sparse_costs
+        rows = np.searchsorted(self.frames, frames)
+        ok = rows < len(self.frames)
+        ok[ok] = self.frames[rows[ok]] == frames[ok]
+        return rows[ok], row_cost.sparse_costs[ok]
 
     def _compact_ranges(self, exclude):
         """Frame ranges -> non-empty ranges of compact rows [(lo, hi), ...]."""
@@ -221,57 +306,87 @@ class SearchIndex:
                 out.append((int(lo), int(hi)))
         return out
 
-    def _nearest_brute(self, query, ranges, extra=None):
-        # |x - q|^2 = |x|^2 - 2 x.q + |q|^2: one matrix-vector product (BLAS) ranks every row;
+    def _nearest_brute(self, query, ranges, row_cost=None):
+        # |x - q|^2 = |x|^2 - 2 x.q + |q|^2: one matrix-vector product (BLAS) ranks every row
+        # (with its row cost: the dense part is folded into the norms once per RowCost);
         # the rows within its rounding error of the best are then costed exactly, so the
         # result is the same as a full exact scan.
         if self._row_norms is None:
             self._row_norms = np.einsum("ij,ij->i", self.rows, self.rows)
             self._norm_max = float(self._row_norms.max(initial=0.0))
-        approx = self._row_norms - 2.0 * (self.rows @ query)
-        if extra is not None:
-            approx += extra
+        base, cost_max, sparse_rows, sparse_costs = self._row_norms, 0.0, (), ()
+        if row_cost is not None:
+            base = row_cost._shared.get("brute_base")
+            if base is None:
+                base = row_cost._shared["brute_base"] = self._row_norms + row_cost.compact
+            sparse_rows, sparse_costs = self._sparse_rows(row_cost)
+            cost_max = row_cost.compact_max + float(np.max(sparse_costs, initial=0.0))
+        approx = self.rows @ query
+        approx *= -2.0
+        approx += base
+        if len(sparse_rows):
+            approx[sparse_rows] += sparse_costs
         for lo, hi in ranges:
             approx[lo:hi] = np.inf
         best = int(np.argmin(approx))
         if not np.isfinite(approx[best]):
             return -1, np.inf
         q_norm = float(np.sqrt(np.dot(query, query)))
-        tolerance = BRUTE_RELATIVE_ERROR * (self._norm_max + 2.0 * np.sqrt(self._norm_max) * q_norm + 1.0)
+        tolerance = BRUTE_RELATIVE_ERROR * (self._norm_max + cost_max + 2.0 * np.sqrt(self._norm_max) * q_norm + 1.0)
         close = np.flatnonzero(approx <= approx[best] + 2.0 * tolerance)
         cost = squared_distance(self.rows[close], query)
-        if extra is not None:
-            cost = cost + extra[close]
+        if row_cost is not None:
+            extra = row_cost.compact[close]
+            if len(sparse_rows):
+                hit = np.searchsorted(sparse_rows, close)
+                hit = np.minimum(hit, len(sparse_rows) - 1)
+                on = sparse_rows[hit] == close
+                extra = extra + np.where(on, sparse_costs[hit], np.float32(0.0))
+            cost = cost + extra
         i = int(np.argmin(cost))  # the first minimum: the lowest frame wins ties
         return int(close[i]), cost[i]
 
     # -- bounding boxes ----------------------------------------------------------------
 
-    def _nearest_boxes(self, query, ranges):
+    def _nearest_boxes(self, query, ranges, row_cost=None):
+        sparse_rows, sparse_costs = (), ()
+        if row_cost is not None:
+            sparse_rows, sparse_costs = self._sparse_rows(row_cost)
+            self._penalty[sparse_rows] = sparse_costs
         for lo, hi in ranges:
             self._penalty[lo:hi] = np.inf
         try:
-            return self._search_boxes(query)
+            return self._search_boxes(query, row_cost)
         finally:
             for lo, hi in ranges:
                 self._penalty[lo:hi] = 0.0
+            if len(sparse_rows):
+                self._penalty[sparse_rows] = 0.0
 
-    def _search_boxes(self, query):
+    def _search_boxes(self, query, row_cost=None):
         rotated = (query.astype(np.float64) @ self._basis).astype(np.float32)
         large_bound = box_lower_bound(rotated[self._large_dims, None],
                                       self._large_centre, self._large_half, axis=0)
+        small_min = None
+        self._scan_cost = None
+        if row_cost is not None:
+            # No row of a box costs less than the box's minimum row cost: bound + that minimum
+            # is still a lower bound. (The sparse costs, >= 0, are left out of the bounds.)
+            large_bound += row_cost.large_min
+            small_min = row_cost.small_min
+            self._scan_cost = row_cost.boxed
         best_cost, best_row = np.inf, -1
         # A first good best from the most promising small boxes of the most promising
         # large boxes; it prunes most of the other large boxes.
         seeds = _smallest(large_bound, SEED_LARGE_BOXES)
-        small, bound = self._small_bounds(rotated, seeds)
+        small, bound = self._small_bounds(rotated, seeds, small_min)
         first = _smallest(bound, FIRST_SCAN_BOXES)
         best_cost, best_row = self._scan(query, np.sort(small[first]), best_cost, best_row)
         bound[first] = np.inf
         large_bound[seeds] = np.inf
         rest = np.flatnonzero(large_bound <= best_cost * BOUND_SLACK)
         if len(rest):
-            more_small, more_bound = self._small_bounds(rotated, rest)
+            more_small, more_bound = self._small_bounds(rotated, rest, small_min)
             small = np.concatenate([small, more_small])
             bound = np.concatenate([bound, more_bound])
         # Then every small box that may still hold a better row, in ascending bound order.
@@ -287,15 +402,20 @@ class SearchIndex:
             start, batch = stop, batch * 4
         return best_row, best_cost
 
-    def _small_bounds(self, query, large):
+    def _small_bounds(self, query, large, small_min=None):
         """Ids (K * per_large,) and lower bounds of the small boxes of large boxes (K,)."""
         bound = box_lower_bound(query, self._small_centre[large], self._small_half[large])
+        if small_min is not None:
+            bound += small_min[large]
         return self._small_ids[large].ravel(), bound.ravel()
 
     def _scan(self, query, small, best_cost, best_row):
         """Best of the rows of small boxes `small` (K,) ascending, against (best_cost, best_row)."""
         cost = squared_distance(self._rows_boxed[small], query)    # (K, small)
-        cost += self._penalty_boxed[small]
+        extra = self._penalty_boxed[small]
+        if self._scan_cost is not None:
+            extra = self._scan_cost[small] + extra
+        cost += extra
         flat = int(np.argmin(cost))  # boxes ascending: the first minimum is the lowest row
         c = cost.flat[flat]
         if c <= best_cost:

@@ -173,3 +173,134 @@ def test_box_lower_bounds_never_exceed_costs():
     bound = search.box_lower_bound(q, centre, half)
     assert np.all(bound <= cost * search.BOUND_SLACK)
     assert np.all(np.isinf(bound[np.isinf(cost)]))
+
+
+# -- row costs (the matcher's gait and repetition costs) --------------------------------
+
+def exhaustive(features, mask, query, exclude, cost_per_frame):
+    """The definition: float32 squared_distance + row cost over every allowed frame, the
+    lowest frame among equal costs; (frame, cost) or (-1, inf)."""
+    cost = search.squared_distance(features, query) + cost_per_frame
+    allowed = mask.copy()
+    for start, stop in exclude:
+        allowed[max(start, 0):max(stop, 0)] = False
+    cost[~allowed] = np.inf
+    i = int(np.argmin(cost))
+    return (i, float(cost[i])) if np.isfinite(cost[i]) else (-1, float("inf"))
+
+
+def gait_like_cost(starts, n_frames, rng, cost=4.0, share=0.4):
+    """(N,) float32: `cost` on every frame of a random `share` of the clips (another gait)."""
+    clip = np.searchsorted(starts, np.arange(n_frames), side="right") - 1
+    return (cost * (rng.random(len(starts)) < share)[clip]).astype(np.float32)
+
+
+def recently_played(source, n_frames, rng, count=250):
+    """Frames the matcher played lately: mostly just before the source frame, some elsewhere."""
+    near = source - rng.integers(0, 300, count)
+    far = rng.integers(0, n_frames, count // 10)
+    return np.clip(np.concatenate([near, far]), 0, n_frames - 1)
+
+
+@pytest.mark.parametrize("n_frames", [20_000, 100_000])
+def test_row_costs_give_the_exhaustive_best_for_every_method(n_frames):
+    features, mask, starts = motion_like_features(n_frames, seed=n_frames + 2)
+    rng = np.random.default_rng(n_frames + 3)
+    mask &= rng.random(n_frames) > 0.05
+    gait_cost = gait_like_cost(starts, n_frames, rng)
+    indices = [search.SearchIndex(features, mask, method=m) for m in ("brute", "boxes", "kdtree")]
+    assert [i.method for i in indices] == ["brute", "boxes", "kdtree"]
+    prepared = [i.row_cost(gait_cost) for i in indices]
+    blend, src_b = controller_queries(features, mask, 200, "blend", seed=n_frames + 4)
+    noisy, src_n = controller_queries(features, mask, 100, "noisy", seed=n_frames + 5)
+    queries = np.concatenate([blend, noisy])
+    sources = [e[0][0] + 20 for e in src_b + src_n]
+    exclude = random_exclusions(n_frames, sources, rng)
+    for k, (q, e, s) in enumerate(zip(queries, exclude, sources)):
+        played = recently_played(s, n_frames, rng) if k % 4 else np.zeros(0, int)
+        costs = [p.plus(played, 0.4) for p in prepared]
+        want = exhaustive(features, mask, q, e, costs[0].dense())
+        for index, cost in zip(indices, costs):
+            assert index.nearest(q, e, cost) == want, (index.method, k)
+        if k % 10 == 0:   # a plain (N,) array: prepared on the fly, the same result
+            assert indices[1].nearest(q, e, costs[0].dense()) == want
+
+
+@pytest.mark.parametrize("method", ["brute", "boxes"])
+def test_arbitrary_dense_row_costs_give_the_exhaustive_best(db20k, method):
+    features, mask = db20k
+    rng = np.random.default_rng(21)
+    index = search.SearchIndex(features, mask, method=method)
+    queries, ex = controller_queries(features, mask, 100, "blend", seed=22)
+    for scale in (0.1, 3.0, 100.0):
+        cost = (scale * rng.random(len(features)) ** 4).astype(np.float32)
+        prepared = index.row_cost(cost)
+        for q, e in zip(queries, ex):
+            assert index.nearest(q, e, prepared) == exhaustive(features, mask, q, e, cost)
+
+
+def test_row_cost_parts_and_checks(db20k):
+    features, mask = db20k
+    index = search.SearchIndex(features, mask, method="boxes")
+    dense = np.zeros(len(features), np.float32)
+    dense[5:9] = 4.0
+    masked = np.flatnonzero(~mask[200:])[0] + 200
+    cost = index.row_cost(dense).plus([7, 7, 3, masked], 0.4)    # repeats count once; a masked frame
+    assert cost.at(7) == float(np.float32(4.0) + np.float32(0.4)) and cost.at(3) == float(np.float32(0.4))
+    assert cost.at(5) == 4.0 and cost.at(100) == 0.0
+    np.testing.assert_array_equal(np.flatnonzero(cost.dense()), [3, 5, 6, 7, 8, masked])
+    with pytest.raises(ValueError):
+        cost.plus([1], 0.4)                                  # one sparse part per query
+    other = search.SearchIndex(features, mask, method="boxes")
+    with pytest.raises(ValueError):
+        other.nearest(features[0], (), cost)                 # prepared for another index
+    # Everything costly: the cost changes nothing but the cost.
+    i, c = index.nearest(features[100])
+    flat = index.row_cost(np.full(len(features), 2.0, np.float32))
+    assert index.nearest(features[100], (), flat) == (i, float(np.float32(c) + np.float32(2.0)))
+
+
+def test_the_matchers_searches_are_exhaustive_bests():
+    """Every search of a bake (its query, exclusions, gait and repetition costs) as the
+    matcher makes it: 'boxes' and 'brute' return the exhaustive best, on the synthetic
+    database of test_matching."""
+    from core import matching
+    import test_matching
+    db = test_matching.database.build(
+        [test_matching.walking_clip(test_matching.leg_rig(), f"walk_{k}", speed, turn) for k, (speed, turn) in
+         enumerate([(1.3, 0.0), (1.3, 0.5), (1.0, 0.0), (2.4, 0.0), (2.4, 0.4)])], test_matching.FPS, mirror=True)
+    features = db.normalised_features
+
+    class Checked:
+        """The index under test; every query is also answered by the other method and exhaustively."""
+
+        def __init__(self, method, other):
+            self.index = search.SearchIndex(features, db.candidate, method=method)
+            self.other = search.SearchIndex(features, db.candidate, method=other)
+            self.count, self.costed = 0, 0
+            self._prepared = {}
+
+        def row_cost(self, cost):
+            prepared = self.index.row_cost(cost)
+            self._prepared[id(prepared.per_frame)] = self.other.row_cost(cost)
+            return prepared
+
+        def nearest(self, query, exclude=(), cost=None):
+            got = self.index.nearest(query, exclude, cost)
+            dense = cost.dense()
+            other = self._prepared[id(cost.per_frame)]
+            other = other.plus(cost.sparse_frames, cost.sparse_costs[0]) if len(cost.sparse_frames) else other
+            assert got == self.other.nearest(query, exclude, other) == \
+                exhaustive(features, db.candidate, query, exclude, dense)
+            self.count += 1
+            self.costed += bool(dense.any())
+            return got
+
+    for method, other in (("boxes", "brute"), ("brute", "boxes")):
+        checked = Checked(method, other)
+        for speed in (1.3, 2.6):
+            x = np.linspace(0.0, 12.0, 241)
+            p = test_matching.path.with_arrival(test_matching.path.path_from_points(
+                np.stack([x, np.sin(x / 2), 0 * x], 1), None, 'CONSTANT', speed))
+            matching.simulate(db, checked, p, np.zeros(2), 0.0)
+        assert checked.count > 100 and checked.costed > 50
