@@ -139,6 +139,27 @@ def check_target_keeps_result(ob):
                         f"Give it one scale on all axes, or apply the scale (Object > Apply > Scale) first")
 
 
+def object_scale(ob):
+    """The uniform scale of object `ob` in the world (check_target_keeps_result refuses
+    any other); exactly 1.0 within 1e-6."""
+    scale = float(np.cbrt(np.linalg.det(np.array(ob.matrix_world)[:3, :3])))
+    return 1.0 if abs(scale - 1.0) < 1e-6 else scale
+
+
+def about_start(position_xy, scale):
+    """(4, 4) world matrix of the scaling by `scale` about the ground point position_xy (2,)."""
+    m = np.diag([scale, scale, scale, 1.0])
+    m[:2, 3] = np.asarray(position_xy, dtype=np.float64)[:2] * (1.0 - scale)
+    return m
+
+
+def to_world(positions, position_xy, scale):
+    """Capture-size positions (..., 3) -> world: scaled by `scale` about the ground point position_xy."""
+    out = np.asarray(positions, dtype=np.float64) * scale
+    out[..., :2] += np.asarray(position_xy, dtype=np.float64)[:2] * (1.0 - scale)
+    return out
+
+
 def check_start_on_path(path, position, request):
     """BakeError when the character at `position` (2,) cannot start along `path` (world):
     farther than request.max_start_distance_m from where its progress starts (the path's
@@ -210,9 +231,15 @@ class BakeJob:
             if warning:
                 self.warnings.append(warning)
         self.path = path_as_baked(request.path_object, request, self.db, self.network)
+        self.object_scale = 1.0
         if self.retarget is None:
-            self.start = start_state(request.target, request.scene, request.frame_start, database_roles(self.db))
-            self.match_path = self.path
+            # A rig at a uniform scale k is matched at the capture's size, as a retarget by
+            # k: the path scaled by 1/k about where it stands, the pose scaled back (stages).
+            self.object_scale = object_scale(request.target)
+            position, heading, pose = start_state(request.target, request.scene, request.frame_start,
+                                                  database_roles(self.db))
+            self.start = (position, heading, pose / self.object_scale)
+            self.match_path = core_retarget.path_in_capture_space(self.path, position, self.object_scale)
         else:
             # Matched in capture space: the path scaled by 1/k about where the target stands.
             scale = self.retarget.scale
@@ -278,6 +305,8 @@ class BakeJob:
             baked = retarget.transfer(self.retarget, db, baked, self.start[0], request.use_foot_locking)
             timings["retarget"] = _lap(clock)
         else:
+            # Posed at the capture's size: the object matrix without its scale about the start.
+            world = np.linalg.inv(about_start(self.start[0], self.object_scale)) @ world
             baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s)
             timings["pose"] = _lap(clock)
         yield 0.2
@@ -286,6 +315,8 @@ class BakeJob:
             baked = footlock.lock_feet(db, baked, self.skeleton, world)
             timings["foot_locking"] = _lap(clock)
             yield 0.4
+        if self.retarget is None and self.object_scale != 1.0:
+            baked = replace(baked, world_positions=to_world(baked.world_positions, self.start[0], self.object_scale))
         clock = time.perf_counter()
         figures = self.figures(baked)
         timings["figures"] = _lap(clock)
@@ -341,9 +372,10 @@ class BakeJob:
         roles = db.roles
         # Sliding is measured at the toe tips (the toe bones' tails), which touch the floor.
         if self.retarget is None:
-            toes = self.skeleton.tails(baked.world_rotations, baked.world_positions)[
+            lengths = None if self.skeleton.lengths is None else self.skeleton.lengths * self.object_scale
+            toes = replace(self.skeleton, lengths=lengths).tails(baked.world_rotations, baked.world_positions)[
                 :, [roles["left_toe"], roles["right_toe"]]]
-            progress = sim.path_s
+            progress = np.asarray(sim.path_s) * self.object_scale
         else:
             toes = retarget.toe_tips(self.retarget, baked)
             progress = np.asarray(sim.path_s) * self.retarget.scale

@@ -309,3 +309,114 @@ def test_every_corner_walk_finishes_with_both_facing_models(addon, world):
                       for mode, f in per_mode.items() if f["end_distance_m"] > bench_facing_paths.FINISHED_M}
         assert r["summary"]["finished"] == {"TANGENT": 20, "PACE": 20}, (set_name, unfinished)
         assert not any(f["capped"] for per_mode in r["paths"].values() for f in per_mode.values()), set_name
+
+
+def test_a_long_path_is_not_cut_by_a_fixed_cap(addon, world):
+    """The default cap follows the path (Max Length 0: automatic): a 3-minute walk, past the
+    old fixed 120 s, bakes to its end, and the cap it ran under covers the drawn duration."""
+    target, db = world
+    settings = bpy.context.scene.motion_matching
+    assert settings.max_duration == 0.0
+    position, heading = harness.character_start(addon, target)
+    points, times = path_suite.straight(250.0)                 # 179 s at 1.4 m/s
+    harness.make_path(addon, path_suite.place(points, position, heading), times, "Long Path")
+    result = harness.bake(addon, write_action=False)
+    f = result.figures
+    assert f["arrived"] and not f["capped"], f
+    assert f["duration_s"] > 170.0 and f["max_duration_s"] > 1.2 * f["duration_s"], f
+    assert f["end_distance_m"] <= goals.END_DISTANCE_M
+
+
+def test_an_unfinished_bake_warns_with_its_end_distance(addon, world, capsys):
+    target, db = world
+    settings = bpy.context.scene.motion_matching
+    harness.suite_path(addon, "straight_walk", target)
+    settings.max_duration = 3.0
+    try:
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    finally:
+        settings.max_duration = 0.0
+    out = capsys.readouterr().out
+    assert "Info: Baked" not in out
+    end = settings.result_end_distance
+    assert end > 5.0 and not settings.result_arrived and settings.result_end_reason == 'cap'
+    assert f"Warning: The bake did not reach the path's end: it stopped at the Max Length 3 s cap" in out
+    assert f"{end:.2f} m from it" in out
+    assert dict(addon.panels.main.result_rows(bpy.context.scene))["Arrived"] == "no: stopped at the Max Length cap"
+    bpy.ops.motion_matching.bake()
+    assert settings.result_arrived and settings.result_end_reason == 'arrived'
+    assert "Info: Baked" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("stop_in", ["simulate", "figures", "write"])
+def test_a_bake_stopped_at_any_stage_leaves_the_scene_as_it_was(addon, world, stop_in):
+    """BakeJob.run covers the whole bake (the modal operator steps it; Esc closes it):
+    closed during the simulation, after the figures or half-way through writing the keys,
+    nothing of the bake stays."""
+    target, db = world
+    harness.suite_path(addon, "straight_walk", target)
+    before = scene_snapshot()
+    action = target.animation_data.action
+    job = addon.bridge.bake.BakeJob(addon.bridge.request.from_scene(bpy.context.scene))
+    run = job.run()
+    fractions = []
+    for fraction in run:
+        fractions.append(fraction)
+        if stop_in == "simulate" and len(fractions) == 3:
+            break
+        if stop_in == "figures" and "figures" in job.timings_s:
+            break
+        if stop_in == "write" and fraction > 0.75 and len(bpy.data.actions) > len(before["actions"]):
+            break                                            # an action half-written
+    else:
+        pytest.fail(f"the bake ended before {stop_in}")
+    run.close()
+    assert job.result is None
+    assert scene_snapshot() == before and target.animation_data.action == action
+    assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] < 1.0
+
+
+def test_stepping_the_whole_bake_gives_the_same_result(addon, world):
+    target, db = world
+    harness.suite_path(addon, "s_curve", target)
+    request = addon.bridge.request.from_scene(bpy.context.scene, write_action=False)
+    job = addon.bridge.bake.BakeJob(request)
+    fractions = list(job.run())
+    assert fractions[-1] == 1.0 and fractions == sorted(fractions)
+    assert {"simulate", "pose", "foot_locking", "figures"} <= set(job.timings_s)
+    whole = addon.bridge.bake.bake(request)
+    np.testing.assert_array_equal(job.result.simulation.rows, whole.simulation.rows)
+    assert job.finish() is job.result
+
+
+@pytest.mark.parametrize("scale", [2.0, 0.5])
+def test_a_scaled_rig_walks_the_path_without_sliding(addon, world, scale):
+    """A rig at a uniform object scale is matched at the capture's size and keyed back at its
+    own (as a retarget by the scale): read back from Blender, its hips stand at the scaled
+    height, follow the drawn path and its toes slide no more than at scale 1 (the height-
+    weighted measure, in world metres: before, a rig at scale 2 slid at 1.2 m/s)."""
+    target, db = world
+    metrics = addon.core.metrics
+    harness.suite_path(addon, "s_curve", target)
+    reference = None
+    try:
+        for s in (1.0, scale):
+            target.scale = (s, s, s)
+            bpy.context.view_layer.update()
+            bpy.ops.motion_matching.bake()
+            action = target.animation_data.action
+            path = addon.bridge.bake.result_for(action.name).path
+            hips, tips, heads, heading = read_back(target, action, db)
+            error = metrics.distance_to_polyline(hips[FPS:, :2], path.points)
+            figures = dict(height=np.median(hips[:, 2]), sliding=metrics.foot_sliding(tips, FPS),
+                           error=error.mean(), end=np.linalg.norm(hips[-1, :2] - path.points[-1]),
+                           floor=np.percentile(tips[..., 2], 1))
+            np.testing.assert_allclose(addon.bridge.bake.result_for(action.name).hips_trajectory, hips, atol=1e-4)
+            reference = reference or figures
+    finally:
+        target.scale = (1.0, 1.0, 1.0)
+    assert figures["height"] == pytest.approx(scale * reference["height"], rel=0.05), figures
+    assert figures["sliding"] <= max(reference["sliding"], 0.01) * 2.0, (figures, reference)
+    assert figures["error"] <= goals.PATH_ERROR_MEAN_M * max(scale, 1.0), figures
+    assert figures["end"] <= goals.END_DISTANCE_M * max(scale, 1.0), figures
+    assert abs(figures["floor"]) <= 0.02 * max(scale, 1.0), figures
