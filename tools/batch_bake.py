@@ -44,7 +44,10 @@ Output
   path, the target with the new baked action, and the scene frame range set to the bake.
   The figures of the bake (path error, foot sliding, transitions per second, ...) are
   printed. Any failure prints "batch_bake: error: <message>" on stderr, exits with code
-  1 and writes no output file (argument errors exit with 2).
+  1 and writes no output file (argument errors exit with 2). Every output path (--output,
+  --cache-dir, --preview) is checked before the slow work starts. Ctrl-C stops the run
+  within a second with exit code 130; outputs are written under temporary names and
+  renamed into place at the end, so an interrupted or failed run leaves none.
 
 Blender's user directories are isolated in a temporary directory unless
 BLENDER_USER_RESOURCES is set, so the run never touches a user's preferences; the motion
@@ -54,7 +57,9 @@ database cache therefore lives only as long as the run, unless --cache-dir is gi
 import argparse
 import atexit
 import os
+import secrets
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -68,6 +73,7 @@ DEMO_BVH = os.path.join(REPO_DIR, "data", "mocap", "accad_male2")
 DEMO_PATH = os.path.join(REPO_DIR, "data", "paths", "demo_path.json")
 DEMO_OUTPUT = os.path.join("out", "demo.blend")
 CHARACTER_NAME = "Character"
+TEMPORARY = []          # directories this run made, removed at exit
 PATH_OBJECT_NAME = "Motion Path"
 
 
@@ -89,8 +95,17 @@ def log(message):
 
 # --- arguments and input files (plain Python, before bpy is loaded) ---------------------
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with the command's one error format: 'batch_bake: error: ...', exit code 2."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        print(f"batch_bake: error: {message}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
 def parse_args(argv):
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="batch_bake.py", description="Bake motion-matched locomotion along a path, headless.",
         epilog="See the module docstring (tools/batch_bake.py) for the input formats.")
     parser.add_argument("--bvh", nargs="+", metavar="FILE_OR_DIR", help="BVH files or directories")
@@ -155,6 +170,102 @@ def bvh_files(inputs):
     return unique
 
 
+def writable_problem(path, directory):
+    """Why `path` (a file, or a directory when `directory`) cannot be written, or None.
+    Nothing is created: the nearest existing folder above it must be a writable directory
+    (a temporary file is made and removed there to be sure), and `path` itself, when it
+    exists, must be of the right kind."""
+    path = os.path.abspath(path)
+    if os.path.exists(path):
+        if directory and not os.path.isdir(path):
+            return f"'{path}' is a file, not a directory"
+        if not directory and os.path.isdir(path):
+            return f"'{path}' is a directory"
+        if not directory and not os.access(path, os.W_OK):
+            return f"'{path}' is read-only"
+    parent = path if directory else os.path.dirname(path)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        return f"'{parent}' is a file, so no directory can be made below it"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".batch_bake_probe_", dir=parent)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as e:
+        return f"'{parent}' cannot be written ({e.strerror})"
+    return None
+
+
+def check_outputs(args):
+    """Every path the run writes, checked before the slow work starts (BatchError)."""
+    for flag, value, directory in (("--output", args.output, False), ("--cache-dir", args.cache_dir, True),
+                                   ("--preview", args.preview, True)):
+        if value:
+            problem = writable_problem(value, directory)
+            if problem:
+                raise BatchError(f"{flag} cannot be written: {problem}")
+
+
+class Interrupt:
+    """Ctrl-C (SIGINT) once bpy is loaded: Blender's own handling would ignore it, so a
+    Python handler is installed again. It raises the add-on's domain error, which every
+    operator catches and reports as a clean failure (an import removes what it made, a bake
+    its half-written action); run() then stops and main() exits with 130. Inside Blender's
+    own Python (its BVH importer, say), where an error would print a traceback, the error
+    is raised instead as soon as control is back in the add-on's or this script's code.
+    Outputs are only renamed into place at the very end, so an interrupted run leaves none."""
+    requested = False
+
+    @classmethod
+    def install(cls, error_type, foreign_dir):
+        class Interrupted(error_type):
+            pass
+
+        def raise_here(frame, event, arg):
+            sys.settrace(None)
+            raise Interrupted("interrupted (Ctrl-C)")
+
+        def handler(signum, frame):
+            cls.requested = True
+            innermost = frame
+            while frame is not None and frame.f_code.co_filename.startswith(foreign_dir):
+                frame = frame.f_back
+            if frame is innermost:
+                raise Interrupted("interrupted (Ctrl-C)")
+            if frame is not None:                 # back in our code: raise there
+                frame.f_trace = raise_here
+                sys.settrace(lambda *_: None)
+        signal.signal(signal.SIGINT, handler)
+
+
+def temporary_beside(path, suffix):
+    """An unused temporary file name in `path`'s directory (not created: Blender would keep
+    a .blend1 backup of a file already there)."""
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    while True:
+        tmp = os.path.join(os.path.dirname(path), f".{os.path.basename(path)}.{secrets.token_hex(4)}{suffix}")
+        if not os.path.exists(tmp):
+            return tmp
+
+
+def remove_path(path):
+    """Remove a file or a directory tree, if it is there."""
+    if os.path.isdir(path):
+        shutil.rmtree(path, ignore_errors=True)
+    elif os.path.exists(path):
+        os.remove(path)
+
+
+def move_tree(source, destination):
+    """Move every file under `source` into `destination` (same layout, replacing files)."""
+    for root, _, files in os.walk(source):
+        target = os.path.join(destination, os.path.relpath(root, source))
+        os.makedirs(target, exist_ok=True)
+        for name in files:
+            os.replace(os.path.join(root, name), os.path.join(target, name))
+
+
 # --- Blender ------------------------------------------------------------------------------
 
 def operator_message(error):
@@ -175,6 +286,7 @@ def isolate_user_resources():
         return
     tmp = tempfile.mkdtemp(prefix="pmm_batch_user_")
     atexit.register(shutil.rmtree, tmp, True)
+    TEMPORARY.append(tmp)
     os.environ["BLENDER_USER_RESOURCES"] = tmp
 
 
@@ -309,6 +421,8 @@ def run(args):
         raise BatchError(f"--target '{args.target}' is not one of the BVH clips "
                          f"({', '.join(sorted(stems)[:8])}{', ...' if len(stems) > 8 else ''})")
 
+    check_outputs(args)
+
     isolate_user_resources()
     import bpy
     addon = enable_addon()
@@ -321,6 +435,7 @@ def run(args):
     MotionMatchingError = addon.core.errors.MotionMatchingError
 
     bpy.ops.wm.read_homefile(use_empty=True)
+    Interrupt.install(MotionMatchingError, bpy.utils.system_resource('SCRIPTS'))
     scene = bpy.context.scene
     settings = scene.motion_matching
     apply_settings(settings, args)
@@ -389,19 +504,37 @@ def run(args):
     if layer is not None:
         layer.hide_viewport = True
 
-    os.makedirs(os.path.dirname(output), exist_ok=True)
+    # Outputs are written to temporary names and renamed into place together at the end.
+    written = []
     try:
-        bpy.ops.wm.save_as_mainfile(filepath=output, copy=False)
-    except RuntimeError as e:
-        raise BatchError(f"cannot write '{args.output}': {operator_message(e)}") from None
+        blend = temporary_beside(output, ".blend")
+        written.append(blend)
+        try:
+            bpy.ops.wm.save_as_mainfile(filepath=blend, copy=True)
+        except RuntimeError as e:
+            raise BatchError(f"cannot write '{args.output}': {operator_message(e)}") from None
+        preview = None
+        if args.preview:
+            folder = os.path.abspath(args.preview)
+            os.makedirs(os.path.dirname(folder), exist_ok=True)
+            preview = tempfile.mkdtemp(prefix=f".{os.path.basename(folder)}.", dir=os.path.dirname(folder))
+            written.append(preview)
+            render_result_preview(addon, scene, target, preview, folder)
+        if Interrupt.requested:
+            raise KeyboardInterrupt
+        os.replace(blend, output)
+        if preview:
+            move_tree(preview, folder)
+    finally:
+        for item in written:          # what was not renamed into place (a failure or Ctrl-C)
+            remove_path(item)
     log(f"saved {output} in {time.perf_counter() - started:.1f} s")
-    if args.preview:
-        render_result_preview(addon, scene, target, args.preview)
 
 
-def render_result_preview(addon, scene, target, folder):
-    """A contact sheet of the baked result (benchmarks/render_preview.py), after saving, so
-    the preview's helper objects never reach the output file."""
+def render_result_preview(addon, scene, target, folder, final_folder):
+    """A contact sheet of the baked result (benchmarks/render_preview.py) rendered into
+    `folder` (moved to `final_folder` afterwards), after saving, so the preview's helper
+    objects never reach the output file."""
     import harness
     import numpy as np
     import render_preview
@@ -421,23 +554,40 @@ def render_result_preview(addon, scene, target, folder):
     preview = render_preview.render_preview(target, data, folder, settings.frame_start,
                                             title=f"{target.name} along '{settings.path.name}'")
     if preview.get("sheet"):
-        log(f"preview: {preview['sheet']} ({preview['engine']}, {preview.get('seconds', 0):.1f} s)")
+        sheet = os.path.join(final_folder, os.path.relpath(preview["sheet"], folder))
+        log(f"preview: {sheet} ({preview['engine']}, {preview.get('seconds', 0):.1f} s)")
     else:
         log(f"preview not rendered: {preview.get('errors')}")
 
 
 def main(argv=None):
+    """Exit status: 0 done, 1 failed ('batch_bake: error: ...'), 2 bad arguments, 130 Ctrl-C."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
     try:
         run(args)
-    except BatchError as e:
-        print(f"batch_bake: error: {e}", file=sys.stderr, flush=True)
-        return 1
     except KeyboardInterrupt:
-        print("batch_bake: interrupted", file=sys.stderr, flush=True)
+        Interrupt.requested = True
+    except BatchError as e:
+        if not Interrupt.requested:
+            print(f"batch_bake: error: {e}", file=sys.stderr, flush=True)
+            return 1
+    except Exception as e:       # a bug: still one error line and a failure status, no traceback
+        if not Interrupt.requested:
+            print(f"batch_bake: error: unexpected {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+            return 1
+    if Interrupt.requested:
+        print("batch_bake: error: interrupted (Ctrl-C); no output was written", file=sys.stderr, flush=True)
         return 130
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    if status == 130 and "bpy" in sys.modules:
+        # Ctrl-C: leave at once; Blender's own shut-down would take most of a second more.
+        for folder in TEMPORARY:
+            shutil.rmtree(folder, ignore_errors=True)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)

@@ -249,6 +249,33 @@ def build_and_bake(t):
     bake(t)
 
 
+def batch(*args, bvh=(ACCAD_DIR / "Male2_B3_Walk.bvh",), path=None, path_text=None, output="out.blend",
+          preview=None):
+    """Act: tools/batch_bake.py on `bvh` along `path` (default: the demo path; path_text: a
+    path.json or path.csv written with that text) into `output` (in the row's temp dir),
+    with `args`; it must write no output file."""
+    def act(t):
+        path_file = REPO_DIR / "data" / "paths" / "demo_path.json" if path is None else t.tmp_path / path
+        if path_text is not None:
+            (path_file.write_bytes if isinstance(path_text, bytes) else path_file.write_text)(path_text)
+        out = t.tmp_path / output
+        cli = [*args]
+        if bvh:
+            cli += ["--bvh", *[t.tmp_path / b if isinstance(b, str) else b for b in bvh]]
+        cli += ["--path", path_file, "--output", out]
+        if preview:
+            cli += ["--preview", t.tmp_path / preview]
+        outcome = run_cli(cli, timeout_s=180)
+        assert not out.is_file() and not [f for f in out.parent.glob(".*") if f.name.startswith("." + out.name)]
+        return outcome
+    return act
+
+
+def a_file(name):
+    """Setup: a plain file `name` in the row's temp dir (where a directory is expected)."""
+    return lambda t: (t.tmp_path / name).write_text("a file, not a directory")
+
+
 def add_cube(name="Cube"):
     bpy.ops.mesh.primitive_cube_add()
     ob = bpy.context.active_object
@@ -368,6 +395,35 @@ ROWS = [
         ("cache file", "bone roles", "rebuilt"), level='WARNING', unchanged=False),
     Row("cache_old_version", 'baking', damaged_cache("old_version"), build_and_bake,
         ("cache file", "format version", "rebuilt"), level='WARNING', unchanged=False),
+    # --- Batch bake (tools/batch_bake.py: 'batch_bake: error: ...', non-zero exit, no output) --
+    Row("batch_missing_bvh", 'empty', nothing, batch(bvh=("nowhere.bvh",)), ("bvh input", "nowhere.bvh' does not exist")),
+    Row("batch_missing_path", 'empty', nothing, batch(path="absent.json"), ("path file", "absent.json' does not exist")),
+    Row("batch_unreadable_path", 'empty', nothing, batch(path="path.json", path_text=b"\x89PNG\r\n\x1a\n\x00\x00"),
+        ("cannot read the path file",)),
+    Row("batch_nan_in_json_path", 'empty', nothing,
+        batch(path="path.json", path_text='{"points": [[0, 0], [1, NaN], [2, 0]]}'),
+        ("point 2, y is not finite (nan)", "no nan")),
+    Row("batch_nan_in_csv_path", 'empty', nothing, batch(path="path.csv", path_text="x,y,t\n0,0,0\n1,0,nan\n2,0,2\n"),
+        ("line 3, t is not finite (nan)",)),
+    Row("batch_path_under_half_a_metre", 'empty', nothing, batch(path="path.json", path_text="[[0, 0], [0.2, 0]]"),
+        ("cannot be followed", "at least 0.5 m")),
+    Row("batch_decreasing_times", 'empty', nothing,
+        batch(path="path.json", path_text='{"points": [[0,0],[1,0],[2,0]], "times": [0, 2, 1]}'),
+        ("earlier than the one before",)),
+    Row("batch_truncated_bvh", 'empty', lambda t: truncated_walk(t), batch(bvh=("Bad.bvh",)),
+        ("import mocap failed", "bad.bvh", "is truncated", "nothing was imported")),
+    Row("batch_output_below_a_file", 'empty', a_file("blocker"), batch(output="blocker/out.blend"),
+        ("--output cannot be written", "blocker' is a file")),
+    Row("batch_output_is_a_directory", 'empty', lambda t: (t.tmp_path / "dir.blend").mkdir(),
+        batch(output="dir.blend"), ("--output cannot be written", "is a directory")),
+    Row("batch_cache_dir_is_a_file", 'empty', a_file("blocker"), lambda t: batch("--cache-dir", t.tmp_path / "blocker")(t),
+        ("--cache-dir cannot be written", "is a file, not a directory")),
+    Row("batch_preview_below_a_file", 'empty', a_file("blocker"), batch(preview="blocker/preview"),
+        ("--preview cannot be written", "blocker' is a file")),
+    Row("batch_missing_arguments", 'empty', nothing, lambda t: run_cli(["--path", t.tmp_path / "p.json"], 60),
+        ("the following arguments are required", "--bvh", "--output")),
+    Row("batch_output_not_a_blend", 'empty', nothing, batch(output="out.txt"), ("--output must be a .blend file",)),
+    Row("batch_speed_out_of_range", 'empty', nothing, batch("--speed", "50"), ("--speed must be between 0.1 and 8",)),
     # --- Bake ---------------------------------------------------------------------------
     Row("bake_no_target", 'baking', set_setting(target=None), bake, ("no target",)),
     Row("bake_no_path", 'baking', set_setting(path=None), bake, ("no path",)),

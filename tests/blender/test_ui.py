@@ -481,39 +481,6 @@ def test_batch_bake_reads_a_curve_from_a_blend(scene, tmp_path):
     assert action.frame_range[0] == 5
 
 
-@pytest.mark.parametrize("case, content, message", [
-    ("missing_bvh", None, "BVH input '.*nowhere.bvh' does not exist"),
-    ("missing_path", None, "path file '.*absent.json' does not exist"),
-    ("unreadable_path", b"\x89PNG\r\n\x1a\n\x00\x00", "not valid JSON|cannot read"),
-    ("nan_json", '{"points": [[0, 0], [1, NaN], [2, 0]]}', r"point 2, y is not finite \(nan\).*no NaN"),
-    ("nan_csv", "x,y,t\n0,0,0\n1,0,nan\n2,0,2\n", r"line 3, t is not finite \(nan\)"),
-    ("short_path", "[[0, 0], [0.2, 0]]", "cannot be followed: .*at least 0.5 m"),
-    ("decreasing_times", '{"points": [[0,0],[1,0],[2,0]], "times": [0, 2, 1]}', "earlier than the one before"),
-])
-def test_batch_bake_bad_inputs_fail_with_a_clear_message(tmp_path, case, content, message):
-    import re
-    path_file = tmp_path / ("absent.json" if case == "missing_path" else
-                            "path.csv" if case.endswith("csv") else "path.json")
-    if isinstance(content, bytes):
-        path_file.write_bytes(content)
-    elif content is not None:
-        path_file.write_text(content)
-    elif case != "missing_path":
-        path_file.write_text(json.dumps(S_PATH))
-    bvh = [tmp_path / "nowhere.bvh"] if case == "missing_bvh" else THREE_CLIPS[:1]
-    output = tmp_path / "never.blend"
-    result = run_batch("--bvh", *bvh, "--path", path_file, "--output", output, timeout=120)
-    assert result.returncode == 1, result.stdout + result.stderr
-    errors = [line for line in result.stderr.splitlines() if line.startswith("batch_bake: error: ")]
-    assert len(errors) == 1 and re.search(message, errors[0]), result.stderr
-    assert not output.exists()
-
-
-def test_batch_bake_argument_errors_exit_2(tmp_path):
-    result = run_batch("--path", tmp_path / "p.json", timeout=60)
-    assert result.returncode == 2 and "--bvh" in result.stderr and "--output" in result.stderr
-
-
 def test_batch_path_file_formats(tmp_path):
     spec = importlib.util.spec_from_file_location("batch_bake_under_test", BATCH)
     batch = importlib.util.module_from_spec(spec)
