@@ -2,7 +2,7 @@
 """Scene settings: ``scene.motion_matching`` (public interface, keep the names)."""
 
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty,
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty,
                        PointerProperty, StringProperty)
 
 from .core import defaults as D
@@ -112,7 +112,6 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                                       description="How the last bake ended (core.matching.Simulation.end_reason)")
 
 
-
 ROLE_PROPERTIES = {role: "bone_" + role for role in
                    ("hips", "left_upleg", "right_upleg", "left_foot", "right_foot", "left_toe", "right_toe")}
 WEIGHT_PROPERTIES = {group: "weight_" + group for group in
@@ -146,7 +145,29 @@ def _bone_map_annotations():
 MOTION_MATCHING_BoneMap = type("MOTION_MATCHING_BoneMap", (bpy.types.PropertyGroup,),
                                {"__annotations__": _bone_map_annotations()})
 
-classes = (MOTION_MATCHING_SceneSettings, MOTION_MATCHING_BoneMap)
+class MOTION_MATCHING_Mark(bpy.types.PropertyGroup):
+    """A mark along the path (core.marks.Mark), stored on the path object:
+    ``path_object.motion_matching_marks`` (public interface, keep the names)."""
+    distance: FloatProperty(name="Distance", default=0.0, min=0.0, unit='LENGTH',
+                            description="Where the mark sits: metres along the path from its start")
+    frame: IntProperty(name="Frame", default=0, min=0,
+                       description="Arrive here at this frame (0: no timing)")
+    hold: FloatProperty(name="Hold", default=0.0, min=0.0, unit='TIME_ABSOLUTE',
+                        description="Stand still here for this many seconds (0: no hold)")
+    gait: StringProperty(name="Gait", default='AUTO',
+                         description="Gait from here on: AUTO, WALK, RUN, BACKWARD, SIDESTEP or a clip tag")
+    facing_mode: EnumProperty(
+        name="Facing", default='PATH',
+        items=(('PATH', "Path", "Face along the path"),
+               ('TARGET', "Target", "Keep facing the Facing Target object"),
+               ('DIRECTION', "Direction", "Face a fixed world direction (Facing Angle) for a hold or the end")))
+    facing_target: PointerProperty(name="Facing Target", type=bpy.types.Object,
+                                   description="The object the character keeps facing")
+    facing_angle: FloatProperty(name="Facing Angle", default=0.0, subtype='ANGLE',
+                                description="World facing direction, 0 = +X, counter-clockwise")
+
+
+classes = (MOTION_MATCHING_SceneSettings, MOTION_MATCHING_BoneMap, MOTION_MATCHING_Mark)
 
 
 def register():
@@ -154,9 +175,13 @@ def register():
         bpy.utils.register_class(cls)
     bpy.types.Scene.motion_matching = PointerProperty(type=MOTION_MATCHING_SceneSettings)
     bpy.types.Armature.motion_matching_bone_map = PointerProperty(type=MOTION_MATCHING_BoneMap)
+    bpy.types.Object.motion_matching_marks = CollectionProperty(type=MOTION_MATCHING_Mark)
+    bpy.types.Object.motion_matching_marks_index = IntProperty(name="Active Mark", default=0, min=0)
 
 
 def unregister():
+    del bpy.types.Object.motion_matching_marks_index
+    del bpy.types.Object.motion_matching_marks
     del bpy.types.Armature.motion_matching_bone_map
     del bpy.types.Scene.motion_matching
     for cls in reversed(classes):

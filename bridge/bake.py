@@ -15,12 +15,13 @@ from dataclasses import replace
 import numpy as np
 
 from ..core import features as feat
-from ..core import footlock, matching, metrics, output, sampling
+from ..core import footlock, gait, matching, metrics, output, sampling
+from ..core import marks as core_marks
 from ..core import retarget as core_retarget
 from ..core.errors import MotionMatchingError
 from ..core.pace_facing import PaceFacing
 from ..core.pace_speed import paced_path
-from ..core.path import MIN_LENGTH_M, nearest_forward, with_arrival
+from ..core.path import DEFAULT_SPEED_LIMITS_M_S, MIN_LENGTH_M, nearest_forward, with_arrival
 from ..core.search import SearchIndex
 from ..core.skeleton import Skeleton
 from . import action_writer, armature, pace, paths, retarget, store
@@ -101,13 +102,40 @@ def database_roles(db):
 def path_as_baked(path_object, request, db=None, network=None):
     """The core Path the bake follows: the object's points with the request's speed
     settings, drawn speeds clamped to what `db` covers, an untimed stroke paced by
-    `network` when the request says so, and the arrival taper. Without `db` (no
-    database built yet) speeds are not clamped."""
+    `network` when the request says so, and the arrival taper; with marks
+    (request.marks), re-timed to meet them instead (core.marks: timing, holds, gait
+    speeds; MarkError for marks it cannot meet). Without `db` (no database built yet)
+    speeds are not clamped."""
     limits = None if db is None else database_speed_range(db)
     path = paths.path_from_object(path_object, request, speed_limits=limits)
     if network is not None and request.pace_untimed:
         path = paced_path(path, network)          # untimed strokes slow before corners
-    return with_arrival(path)
+    if not request.marks:
+        return with_arrival(path)
+    character = request.target.name if request.target is not None else None
+    core_marks.check(request.marks, path.length, request.frame_start, request.scene_fps, character,
+                     None if db is None else gait_tags(db))
+    return core_marks.scheduled_path(path, request.marks, request.frame_start, request.scene_fps,
+                                     limits or DEFAULT_SPEED_LIMITS_M_S,
+                                     None if db is None else gait_speeds(db))
+
+
+def gait_tags(db):
+    """The gait tags the database's clips have (lower case)."""
+    return {gait.NAMES[g] for g in np.unique(db.gait)}
+
+
+def gait_speeds(db):
+    """gait mark ('WALK', 'RUN') -> the database's typical travel speed (m/s) of that gait:
+    the median root speed of its candidate frames at a speed that asks for it
+    (core.gait.desired_gait; a run's start and stop frames are not its pace)."""
+    speed = np.linalg.norm(db.root_velocity, axis=1)
+    typical = {}
+    for mark, label in (('WALK', gait.WALK), ('RUN', gait.RUN)):
+        frames = db.candidate & (db.gait == label) & (gait.desired_gait(speed) == label)
+        if np.any(frames):
+            typical[mark] = float(np.median(speed[frames]))
+    return typical
 
 
 SIMULATION_SHARE = 0.85         # of BakeJob.run's progress: the simulation; the rest the stages after it
@@ -260,9 +288,11 @@ class BakeJob:
         started = time.perf_counter()
         facing = PaceFacing(self.network.copy()) if self.network is not None else None
         position, heading, pose = self.start
+        settings = replace(self.request.match, max_duration_s=self.max_duration_s)
+        if core_marks.follows_clock(self.request.marks):      # timing marks, holds: on schedule
+            settings = replace(settings, follow_clock=True)
         steps = matching.simulation_steps(self.db, search_index(self.db), self.match_path, position, heading, pose,
-                                          replace(self.request.match, max_duration_s=self.max_duration_s), facing,
-                                          record=self.request.record)
+                                          settings, facing, record=self.request.record)
         while True:
             try:
                 fraction = next(steps)

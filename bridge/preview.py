@@ -49,7 +49,8 @@ def path_signature(ob, settings):
     modifiers are not part of the path (bridge.paths ignores them); for curves,
     modifiers are not tracked."""
     key = [ob.name, ob.type, _matrix_key(ob.matrix_world), settings.speed_mode, settings.direction_mode,
-           round(settings.speed, 6), round(settings.drawn_speed_scale, 6), settings.database_key]
+           round(settings.speed, 6), round(settings.drawn_speed_scale, 6), settings.database_key,
+           settings.frame_start, request.marks_of(ob)]      # the marks re-time the path
     if ob.type == 'GREASEPENCIL':
         for layer in ob.data.layers:
             frame = layer.current_frame()

@@ -14,6 +14,7 @@ from typing import Optional
 import numpy as np
 
 from ..core import defaults
+from ..core.marks import GAITS, Mark
 from ..core.matching import MatchSettings
 from . import retarget
 
@@ -42,6 +43,7 @@ class BakeRequest:
         (bridge.retarget); reference_frame: the target frame used as its reference pose,
         None for its rest pose.
     max_start_distance_m: a character farther than this from the path's start is refused.
+    marks: the path object's marks (core.marks.Mark records, in the panel's order).
     write_action: False simulates, poses and measures without keying (benchmarks).
     record: keep every query and future trajectory the matcher built (benchmarks).
     """
@@ -63,6 +65,7 @@ class BakeRequest:
     target_bone_map: tuple = ()
     reference_frame: Optional[int] = None
     max_start_distance_m: float = defaults.MAX_START_DISTANCE_M
+    marks: tuple = ()
     write_action: bool = True
     record: bool = False
 
@@ -113,6 +116,24 @@ def bone_map(settings):
     return tuple(sorted(role_overrides(settings).items()))
 
 
+def marks_of(path_object):
+    """The marks of a path object (path_object.motion_matching_marks) as core Mark records
+    in list order; a facing target's ground position is read where it is now."""
+    if path_object is None or not hasattr(path_object, "motion_matching_marks"):
+        return ()
+    marks = []
+    for number, m in enumerate(path_object.motion_matching_marks, start=1):
+        target = m.facing_target
+        gait = m.gait.strip() or 'AUTO'
+        marks.append(Mark(
+            number=number, distance_m=float(m.distance), frame=int(m.frame), hold_s=float(m.hold),
+            gait=gait.upper() if gait.upper() in GAITS else gait, facing_mode=m.facing_mode,
+            facing_target=target.name if target is not None else '',
+            facing_target_xy=None if target is None else tuple(float(v) for v in target.matrix_world.translation[:2]),
+            facing_angle_rad=float(m.facing_angle)))
+    return tuple(marks)
+
+
 def from_scene(scene, cache_dir=None, **changes):
     """The BakeRequest of `scene.motion_matching`; fields named in `changes` replace the
     scene's (pace_untimed follows the facing and speed mode unless given)."""
@@ -124,6 +145,7 @@ def from_scene(scene, cache_dir=None, **changes):
         use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s))
     fields.update(changes)
     fields.setdefault("pace_untimed", fields["facing"] == 'PACE' and fields["speed_mode"] == 'DRAWN')
+    fields.setdefault("marks", marks_of(fields["path_object"]))
     target = fields["target"]
     if target is not None and target.type == 'ARMATURE':
         fields.setdefault("target_bone_map", tuple(sorted(retarget.stored_map(target).items())))

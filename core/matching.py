@@ -72,6 +72,10 @@ class MatchSettings:
     plant_shift_m: float = 0.05
     plant_wait_s: float = 0.0             # off: 0.3 s cut the worst plant drift (off-path start 0.52 -> 0.30 m,
                                           # figure-8 0.17 -> 0.09 m) but its delayed jumps made pops (176 m/s^2)
+    # follow_clock: the future (and the speed the gait cost reads) starts where the path's
+    # own timing is at the current time, not where the character is (timing marks and
+    # holds, core.marks): a late character catches up and a hold ends on time.
+    follow_clock: bool = False
 
 
 @dataclass
@@ -203,8 +207,13 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
 
     queries, futures = [], []
 
+    def demand_s():
+        """Arc length the path asks for now: the clock's (the frame about to play) or the character's."""
+        return float(path.arclength_after(0.0, len(rows) * dt)) if settings.follow_clock else s
+
     def make_future():
-        future = future_trajectory(path, s, position, times, settings.trajectory_mode, settings.blend_range_s)
+        future = future_trajectory(path, demand_s(), position, times, settings.trajectory_mode,
+                                   settings.blend_range_s)
         tangents = future.directions
         future.directions = facing.directions(future, position, heading)
         if record:
@@ -234,7 +243,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     future = make_future()
     query = build_query(db, 0, future, position, heading)
     query[feat.POSE] = db.feature_mean[feat.POSE] if start_pose is None else start_pose
-    row, _ = index.nearest(db.normalise(query), (), row_costs(0, path.speed_at(s)))
+    row, _ = index.nearest(db.normalise(query), (), row_costs(0, path.speed_at(demand_s())))
     if row < 0:
         raise MatchingError("The motion database has no frame that can start a motion: "
                             "every clip is shorter than the trajectory horizon")
@@ -274,6 +283,8 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         tangent = path.tangent_at(s)
         offset = path.position_at(s) - position
         lateral = offset - np.dot(offset, tangent) * tangent
+        if settings.follow_clock:            # on a schedule: also along the path, toward where it is now
+            lateral = lateral + np.dot(path.position_at(demand_s()) - position, tangent) * tangent
         pull = lateral * settings.correction_rate_per_s
         pull_speed = np.linalg.norm(pull)
         if pull_speed > settings.max_correction_speed_m_s:
@@ -292,7 +303,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         forced = next_row >= db.clip_end(row)
         if forced:
             next_row = row
-        speed_now = path.speed_at(s)
+        speed_now = path.speed_at(demand_s())
         turned = np.arccos(np.clip(np.dot(tangent, last_tangent), -1.0, 1.0)) > settings.demand_turn_rad
         sped = abs(speed_now - last_speed) > settings.demand_speed_ratio * max(last_speed, 0.1)
         # Stall: no progress along the path for a while although the path asks for motion.

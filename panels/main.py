@@ -10,6 +10,8 @@ state (no database, no path, no target, a deleted or broken path, ...). The help
 also what the headless tests check.
 """
 
+import math
+
 import bpy
 
 from .. import properties
@@ -297,6 +299,67 @@ class MOTION_MATCHING_PT_path(_SubPanel, bpy.types.Panel):
         row.prop(settings, "drawn_speed_scale")
 
 
+def mark_label(mark):
+    """One line for a mark in the list: distance, then what it asks for."""
+    parts = [f"{mark.distance:.2f} m"]
+    if mark.frame:
+        parts.append(f"frame {mark.frame}")
+    if mark.hold > 0.0:
+        parts.append(f"hold {mark.hold:.1f} s")
+    if mark.gait and mark.gait != 'AUTO':
+        parts.append(mark.gait.lower())
+    if mark.facing_mode == 'TARGET':
+        parts.append(f"face {mark.facing_target.name if mark.facing_target else '?'}")
+    elif mark.facing_mode == 'DIRECTION':
+        parts.append(f"face {math.degrees(mark.facing_angle):.0f}\u00b0")
+    return ", ".join(parts)
+
+
+class MOTION_MATCHING_UL_marks(bpy.types.UIList):
+    """The path's marks, in order along the path."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
+        layout.label(text=f"{index + 1}: {mark_label(item)}", icon='MARKER_HLT')
+
+
+class MOTION_MATCHING_PT_path_marks(_MotionPanel, bpy.types.Panel):
+    """Marks along the path: when to arrive, where to hold, gait and facing from there on."""
+    bl_label = "Marks"
+    bl_parent_id = "MOTION_MATCHING_PT_path"
+
+    def draw(self, context):
+        ob = context.scene.motion_matching.path
+        layout = self.layout
+        if ob is None or not hasattr(ob, "motion_matching_marks"):
+            layout.label(text="Pick or draw a path to mark it")
+            return
+        row = layout.row()
+        if bpy.app.background:            # a UIList needs a window region (it crashes a headless popover)
+            listed = row.column(align=True)
+            for i, mark in enumerate(ob.motion_matching_marks):
+                listed.label(text=f"{i + 1}: {mark_label(mark)}", icon='MARKER_HLT')
+        else:
+            row.template_list("MOTION_MATCHING_UL_marks", "", ob, "motion_matching_marks", ob,
+                              "motion_matching_marks_index", rows=3)
+        col = row.column(align=True)
+        col.operator("motion_matching.add_mark", icon='ADD', text="")
+        col.operator("motion_matching.remove_mark", icon='REMOVE', text="")
+        col.separator()
+        col.operator("motion_matching.move_mark", icon='TRIA_UP', text="").step = 0.5
+        col.operator("motion_matching.move_mark", icon='TRIA_DOWN', text="").step = -0.5
+        marks = ob.motion_matching_marks
+        if not marks or not 0 <= ob.motion_matching_marks_index < len(marks):
+            return
+        mark = marks[ob.motion_matching_marks_index]
+        col = property_layout(layout).column()
+        for prop in ("distance", "frame", "hold", "gait", "facing_mode"):
+            col.prop(mark, prop)
+        if mark.facing_mode == 'TARGET':
+            col.prop(mark, "facing_target")
+        elif mark.facing_mode == 'DIRECTION':
+            col.prop(mark, "facing_angle")
+
+
 class MOTION_MATCHING_PT_bake(_SubPanel, bpy.types.Panel):
     bl_label = "Bake"
     bl_order = 3
@@ -385,9 +448,20 @@ classes = (
     MOTION_MATCHING_PT_database_bones,
     MOTION_MATCHING_PT_pace,
     MOTION_MATCHING_PT_path,
+    MOTION_MATCHING_PT_path_marks,
     MOTION_MATCHING_PT_bake,
     MOTION_MATCHING_PT_bake_advanced,
     MOTION_MATCHING_PT_bake_bones,
     MOTION_MATCHING_PT_results,
 )
-register, unregister = bpy.utils.register_classes_factory(classes)
+_register_panels, _unregister_panels = bpy.utils.register_classes_factory(classes)
+
+
+def register():
+    bpy.utils.register_class(MOTION_MATCHING_UL_marks)      # the lists the panels draw, first
+    _register_panels()
+
+
+def unregister():
+    _unregister_panels()
+    bpy.utils.unregister_class(MOTION_MATCHING_UL_marks)

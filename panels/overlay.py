@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Viewport overlay: the path as baked, the character's start and the baked hips trajectory.
+"""Viewport overlay: the path as baked, its marks (with their frames), the character's start
+and the baked hips trajectory.
 
 Drawn in every 3D Viewport when ``scene.motion_matching.show_overlay`` is on. What it
 shows comes from bridge.preview (cached there); this module only turns it into point
@@ -22,11 +23,16 @@ BAKED_COLOR = (0.1, 0.8, 1.0, 0.9)
 START_COLOR = (0.2, 1.0, 0.3, 1.0)
 END_COLOR = (1.0, 0.15, 0.15, 1.0)
 HEADING_LENGTH_M = 0.5
+MARK_COLOR = (1.0, 0.9, 0.1, 1.0)
+MARK_LIFT_M = 0.01                        # above the path line
+MARK_TEXT_SIZE_PX = 14
+MARK_TEXT_OFFSET_PX = 8
 # What drawing may raise: gpu in background mode (SystemError), data removed while
 # drawing (ReferenceError), Blender API refusals (RuntimeError, AttributeError).
 DRAW_ERRORS = (SystemError, ReferenceError, RuntimeError, AttributeError, MotionMatchingError)
 
 _handle = None                 # the SpaceView3D draw handler while registered
+_text_handle = None            # the POST_PIXEL handler drawing the marks' labels
 _shaders = {}                  # builtin shader name -> GPUShader (made on the first draw)
 _batches = {}                  # key -> (source array id, GPUBatch)
 _reported = set()              # error messages already printed by the callback
@@ -51,6 +57,7 @@ def overlay_geometry(scene):
     start         (1, 3) the target's hips ground position at the bake's frame start
     start_heading (2, 3) a short segment from there along the character's facing
     baked         (T, 3) the hips trajectory of the last bake (line strip)
+    marks         (M, 3) the path object's marks on the path, with mark_labels [M] (number, frame)
 
     A key is missing when there is nothing to show for it. Never raises for a missing or
     broken path or target (a path error just leaves the path out)."""
@@ -69,7 +76,34 @@ def overlay_geometry(scene):
     baked = preview.baked_trajectory(scene)
     if baked is not None:
         geometry["baked"] = _points("baked", baked, lambda p: p)
+    if path is not None:
+        marks = mark_points(path, scene.motion_matching.path)
+        if marks is not None:
+            geometry["marks"], geometry["mark_labels"] = marks
     return geometry
+
+
+def mark_label(number, mark):
+    """The text beside a mark in the viewport: its number, frame and hold."""
+    text = str(number)
+    if mark.frame:
+        text += f"  f{mark.frame}"
+    if mark.hold > 0.0:
+        text += f"  hold {mark.hold:.1f} s"
+    if mark.gait and mark.gait != 'AUTO':
+        text += f"  {mark.gait.lower()}"
+    return text
+
+
+def mark_points(path, ob):
+    """((M, 3) float32 positions of the path object's marks on `path`, [M labels]), or None."""
+    marks = getattr(ob, "motion_matching_marks", None) if ob is not None else None
+    if not marks:
+        return None
+    distances = np.array([m.distance for m in marks])
+    xy = path.position_at(distances)
+    points = np.c_[xy, np.full(len(xy), MARK_LIFT_M)].astype(np.float32)
+    return points, [mark_label(i + 1, m) for i, m in enumerate(marks)]
 
 
 # --- drawing (GPU; never in background mode) -------------------------------------------------
@@ -129,39 +163,79 @@ def draw_geometry(geometry):
         if "start" in geometry:
             _draw_points("start", geometry["start"], START_COLOR, 14.0)
             _draw_lines("start_heading", geometry["start_heading"], START_COLOR, 3.0)
+        if "marks" in geometry:
+            _draw_points("marks", geometry["marks"], MARK_COLOR, 12.0)
     finally:
         gpu.state.blend_set('NONE')
         gpu.state.point_size_set(1.0)
 
 
+def draw_labels(geometry, region, region_3d):
+    """The marks' numbers and frames as text beside them (screen space)."""
+    if "marks" not in geometry:
+        return
+    import blf
+    from bpy_extras.view3d_utils import location_3d_to_region_2d
+    font = 0
+    blf.size(font, MARK_TEXT_SIZE_PX)
+    blf.color(font, *MARK_COLOR)
+    for point, text in zip(geometry["marks"], geometry["mark_labels"]):
+        xy = location_3d_to_region_2d(region, region_3d, tuple(float(v) for v in point))
+        if xy is None:
+            continue
+        blf.position(font, xy[0] + MARK_TEXT_OFFSET_PX, xy[1] + MARK_TEXT_OFFSET_PX, 0.0)
+        blf.draw(font, text)
+
+
+def _overlay_scene():
+    scene = bpy.context.scene
+    settings = getattr(scene, "motion_matching", None) if scene is not None else None
+    return scene if settings is not None and settings.show_overlay else None
+
+
+def _report(e):
+    message = f"{type(e).__name__}: {e}"
+    if message not in _reported:
+        _reported.add(message)
+        print(f"Motion Matching overlay: {message} (drawing skipped; shown once)")
+
+
 def _draw_callback():
     try:
-        scene = bpy.context.scene
-        settings = getattr(scene, "motion_matching", None) if scene is not None else None
-        if settings is None or not settings.show_overlay:
-            return
-        draw_geometry(overlay_geometry(scene))
+        scene = _overlay_scene()
+        if scene is not None:
+            draw_geometry(overlay_geometry(scene))
     except DRAW_ERRORS as e:                     # never break (or spam) the viewport
-        message = f"{type(e).__name__}: {e}"
-        if message not in _reported:
-            _reported.add(message)
-            print(f"Motion Matching overlay: {message} (drawing skipped; shown once)")
+        _report(e)
+
+
+def _draw_text_callback():
+    try:
+        scene = _overlay_scene()
+        context = bpy.context
+        if scene is not None and context.region is not None and context.region_data is not None:
+            draw_labels(overlay_geometry(scene), context.region, context.region_data)
+    except DRAW_ERRORS as e:
+        _report(e)
 
 
 def register():
-    global _handle
+    global _handle, _text_handle
     if _handle is None:
         _handle = bpy.types.SpaceView3D.draw_handler_add(_draw_callback, (), 'WINDOW', 'POST_VIEW')
+    if _text_handle is None:
+        _text_handle = bpy.types.SpaceView3D.draw_handler_add(_draw_text_callback, (), 'WINDOW', 'POST_PIXEL')
 
 
 def unregister():
-    global _handle
-    if _handle is not None:
-        try:
-            bpy.types.SpaceView3D.draw_handler_remove(_handle, 'WINDOW')
-        except ValueError:
-            pass                                 # already gone
-        _handle = None
+    global _handle, _text_handle
+    for handle in (_handle, _text_handle):
+        if handle is not None:
+            try:
+                bpy.types.SpaceView3D.draw_handler_remove(handle, 'WINDOW')
+            except ValueError:
+                pass                             # already gone
+    _handle = _text_handle = None
     _shaders.clear()
     _batches.clear()
     _reported.clear()

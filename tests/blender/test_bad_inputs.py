@@ -320,6 +320,23 @@ def setup_plain_armature(t):
     t.settings.target = bpy.context.active_object
 
 
+def marks(*specs):
+    """Marks on the scene's path: specs (distance m, {property: value})."""
+    def setup(t):
+        ob = t.settings.path
+        for distance, values in specs:
+            mark = ob.motion_matching_marks.add()
+            mark.distance = distance
+            for name, value in values.items():
+                setattr(mark, name, value)
+    return setup
+
+
+def setup_deleted_marked_path(t):
+    marks((1.0, dict(frame=40)))(t)
+    bpy.data.objects.remove(t.settings.path)
+
+
 def setup_curve_without_splines(t):
     curve = bpy.data.objects.new("Empty Curve", bpy.data.curves.new("Empty Curve", 'CURVE'))
     t.scene.collection.objects.link(curve)
@@ -461,6 +478,24 @@ ROWS = [
         ("past blender's last frame 1048574", "lower frame start or max length")),
     Row("bake_stopped_at_the_cap", 'baking', set_setting(max_duration=2.0), bake,
         ("did not reach the path's end", "max length 2 s cap", "m from it"), level='WARNING', unchanged=False),
+    # --- Directing marks (issue 18) -----------------------------------------------------
+    Row("mark_timing_out_of_order", 'baking', marks((1.0, dict(frame=60)), (3.0, dict(frame=40))), bake,
+        ("mark 2 (frame 40)", "after mark 1 (frame 60)", "frame order")),
+    Row("mark_frame_before_frame_start", 'baking',
+        lambda t: (set_setting(frame_start=20)(t), marks((2.0, dict(frame=10)))(t)), bake,
+        ("mark 1", "frame 10, before frame start (20)")),
+    Row("mark_hold_shorter_than_a_frame", 'baking', marks((2.0, dict(hold=0.01))), bake,
+        ("mark 1 holds 0.010 s", "shorter than one frame")),
+    Row("mark_gait_no_clip_has", 'baking', marks((2.0, dict(gait="moonwalk"))), bake,
+        ("mark 1", "gait 'moonwalk'", "no clip has")),
+    Row("mark_faces_the_character_itself", 'baking', lambda t: marks(
+        (2.0, dict(facing_mode='TARGET', facing_target=t.target)))(t), bake,
+        ("mark 1 faces the character itself ('character')",)),
+    Row("mark_on_a_deleted_path", 'baking', setup_deleted_marked_path,
+        lambda t: bpy.ops.motion_matching.add_mark(), ("no path", "marks live on the path object")),
+    Row("mark_past_the_path_end", 'baking', marks((90.0, {})), bake, ("mark 1 is at 90.00 m", "m long")),
+    Row("mark_timing_too_fast_for_the_clips", 'baking', marks((3.5, dict(frame=6))), bake,
+        ("mark 1 needs", "m/s; the clips cover")),
 ]
 
 

@@ -30,8 +30,8 @@ THREE_CLIPS = [ACCAD_DIR / f for f in ("Male2_B3_Walk.bvh", "Male2_B9_WalkTurnLe
 BATCH = REPO_DIR / "tools" / "batch_bake.py"
 PANEL_NAMES = ("MOTION_MATCHING_PT_main", "MOTION_MATCHING_PT_database", "MOTION_MATCHING_PT_database_settings",
                "MOTION_MATCHING_PT_database_bones", "MOTION_MATCHING_PT_pace", "MOTION_MATCHING_PT_path",
-               "MOTION_MATCHING_PT_bake", "MOTION_MATCHING_PT_bake_advanced", "MOTION_MATCHING_PT_bake_bones",
-               "MOTION_MATCHING_PT_results")
+               "MOTION_MATCHING_PT_path_marks", "MOTION_MATCHING_PT_bake", "MOTION_MATCHING_PT_bake_advanced",
+               "MOTION_MATCHING_PT_bake_bones", "MOTION_MATCHING_PT_results")
 
 
 @pytest.fixture

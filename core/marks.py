@@ -1,0 +1,272 @@
+"""Marks along the path: arrive at a frame, hold for seconds, change gait, face a way.
+
+A mark sits at a distance along the path (metres of arc length). The bridge reads the
+path object's marks once into frozen `Mark` records (bridge.request); this module checks
+them (`check`) and re-times the path so that it meets them (`scheduled_path`):
+
+- a timing mark (frame > 0) is reached at its frame: the path's speed between two timing
+  marks is one even cruise speed, found so that the travel time (with the accelerations
+  out of stops and the decelerations into them, and the holds in between) equals the
+  marked time; a cruise speed outside the speeds the clips cover is refused;
+- a hold stands still at its mark for hold_s seconds: the path's travel time jumps by
+  hold_s at the mark (the speed there drops to the walking-pace floor of a stop), and the
+  speed tapers into and out of the stop at ACCEL_M_S2;
+- a gait mark from its distance on asks for that gait's typical speed (where no timing
+  mark decides the speed).
+
+A path with timing marks or holds is followed by the clock (core.matching's
+MatchSettings.follow_clock): the future trajectory is read from where the schedule is at
+the current time, not from where the character is, so a late character catches up and
+a hold ends on time.
+"""
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .errors import MotionMatchingError
+from .path import Path, cumulative_travel_time
+
+GAITS = ('AUTO', 'WALK', 'RUN', 'BACKWARD', 'SIDESTEP')
+FACING_MODES = ('PATH', 'TARGET', 'DIRECTION')
+
+# --- schedule tunables ------------------------------------------------------------------
+ACCEL_M_S2 = 1.5               # speed-up out of a stop and slow-down into one (core.path's arrival)
+STOP_SPEED_M_S = 0.05          # the schedule's speed at a stop (the arrival taper's floor)
+START_SPEED_M_S = 0.6          # the schedule's speed leaving a stop (the first step's)
+CRUISE_SEARCH_M_S = (0.01, 50.0)   # bracket of the cruise-speed bisection
+CRUISE_ITERATIONS = 60
+
+
+class MarkError(MotionMatchingError):
+    """A mark the bake cannot meet; the message names the mark and how to fix it."""
+
+
+@dataclass(frozen=True)
+class Mark:
+    """One mark, in SI units.
+
+    number: its 1-based place in the panel's list (for messages).
+    distance_m: arc length along the path, metres.
+    frame: scene frame to arrive at, 0 for none.
+    hold_s: seconds to stand at the mark (0: no hold).
+    gait: 'AUTO', 'WALK', 'RUN', 'BACKWARD', 'SIDESTEP' or a clip tag, from here on.
+    facing_mode: 'PATH', 'TARGET' or 'DIRECTION', from here on.
+    facing_target: name of the object faced ('' for none); facing_target_xy: its ground
+        position (2,) at Frame Start, metres, or None.
+    facing_angle_rad: world facing for 'DIRECTION', radians, 0 = +X, counter-clockwise.
+    """
+    number: int
+    distance_m: float
+    frame: int = 0
+    hold_s: float = 0.0
+    gait: str = 'AUTO'
+    facing_mode: str = 'PATH'
+    facing_target: str = ''
+    facing_target_xy: Optional[tuple] = None
+    facing_angle_rad: float = 0.0
+
+    @property
+    def timed(self):
+        return self.frame > 0
+
+
+def along_path(marks):
+    """The marks sorted by distance along the path (ties keep the list order)."""
+    return sorted(marks, key=lambda m: (m.distance_m, m.number))
+
+
+def follows_clock(marks):
+    """True when the marks ask for a schedule (timing or holds) the bake follows by the clock."""
+    return any(m.timed or m.hold_s > 0.0 for m in marks)
+
+
+def mark_time_s(mark, frame_start, scene_fps):
+    """Seconds from Frame Start to the mark's frame."""
+    return (mark.frame - frame_start) / scene_fps
+
+
+# --- checks -----------------------------------------------------------------------------
+
+def check(marks, path_length_m, frame_start, scene_fps, character_name=None, tags=None):
+    """Raise MarkError for the first mark that cannot be baked.
+
+    path_length_m: the path's length (metres); frame_start, scene_fps: the bake's;
+    character_name: the target's name (a mark may not face it); tags: the gait tags the
+    database's clips have (None: not checked)."""
+    frame_s = 1.0 / scene_fps
+    for m in marks:
+        if not 0.0 <= m.distance_m <= path_length_m + 1e-6:
+            raise MarkError(f"Mark {m.number} is at {m.distance_m:.2f} m but the path is {path_length_m:.2f} m "
+                            f"long: set its Distance to at most {path_length_m:.2f} m or remove it")
+        if m.timed and m.frame <= frame_start:
+            raise MarkError(f"Mark {m.number} is timed at frame {m.frame}, "
+                            f"{'at' if m.frame == frame_start else 'before'} Frame Start ({frame_start}): give it "
+                            f"a later frame, or 0 for no timing")
+        if 0.0 < m.hold_s < frame_s - 1e-9:
+            raise MarkError(f"Mark {m.number} holds {m.hold_s:.3f} s, shorter than one frame ({frame_s:.3f} s at "
+                            f"{scene_fps:g} fps): hold at least one frame, or 0 for no hold")
+        if m.hold_s < 0.0:
+            raise MarkError(f"Mark {m.number} holds {m.hold_s:.2f} s: a hold cannot be negative")
+        if m.facing_mode not in FACING_MODES:
+            raise MarkError(f"Mark {m.number}: unknown facing '{m.facing_mode}' (use {', '.join(FACING_MODES)})")
+        if m.facing_mode == 'TARGET':
+            if not m.facing_target:
+                raise MarkError(f"Mark {m.number} faces a target but has none: pick the object to face")
+            if character_name is not None and m.facing_target == character_name:
+                raise MarkError(f"Mark {m.number} faces the character itself ('{character_name}'): pick another "
+                                f"object to face")
+        if tags is not None and m.gait not in GAITS and m.gait.lower() not in tags:
+            shown = ", ".join(sorted(tags)) or "none"
+            raise MarkError(f"Mark {m.number} asks for gait '{m.gait}', which no clip has (the clips' tags: "
+                            f"{shown}): pick one of those or tag a clip in the Database panel")
+    timed = [m for m in along_path(marks) if m.timed]
+    for before, after in zip(timed, timed[1:]):
+        if after.frame <= before.frame:
+            raise MarkError(f"Mark {after.number} (frame {after.frame}) lies after mark {before.number} "
+                            f"(frame {before.frame}) along the path but is not later in time: the timing marks "
+                            f"must come in frame order along the path")
+
+
+# --- the schedule ---------------------------------------------------------------------
+
+def nearest_sample(path, distance_m):
+    """Index of the path sample nearest to arc length distance_m."""
+    return int(np.clip(np.round(distance_m / max(path.arclength[1] - path.arclength[0], 1e-9)),
+                       0, len(path.arclength) - 1))
+
+
+def stop_taper(arclength, stops_m, accel_m_s2=ACCEL_M_S2, floor_m_s=STOP_SPEED_M_S, start_m_s=START_SPEED_M_S):
+    """(N,) the fastest speed from which the character can stop at the next stop ahead,
+    sqrt(2 a d) + floor, and can have reached since the last stop behind, sqrt(v0^2 + 2 a d)
+    (it starts at v0 = start_m_s: a start from standing takes no longer than its first
+    step). stops_m: arc lengths (metres) of the start, the holds and the end."""
+    stops = np.sort(np.asarray(stops_m, dtype=np.float64))
+    s = np.asarray(arclength, dtype=np.float64)
+    ahead = stops[np.minimum(np.searchsorted(stops, s, side='right'), len(stops) - 1)]
+    behind = stops[np.maximum(np.searchsorted(stops, s, side='right') - 1, 0)]
+    stopping = np.sqrt(2.0 * accel_m_s2 * np.maximum(ahead - s, 0.0)) + floor_m_s
+    starting = np.sqrt(start_m_s ** 2 + 2.0 * accel_m_s2 * np.maximum(s - behind, 0.0))
+    return np.minimum(stopping, starting)
+
+
+def gait_speeds_along(path, marks, gait_speed_m_s):
+    """(N,) the path's speed with each gait mark's typical speed (gait_speed_m_s: gait ->
+    m/s) from its distance on, up to the next gait mark. 'AUTO' marks change nothing (a
+    mark carries a gait only when it names one); a gait without a typical speed keeps the
+    path's speed."""
+    speed = path.speed.copy()
+    gaits = [m for m in along_path(marks) if m.gait != 'AUTO']
+    for k, m in enumerate(gaits):
+        end = gaits[k + 1].distance_m if k + 1 < len(gaits) else np.inf
+        typical = (gait_speed_m_s or {}).get(m.gait)
+        if typical is not None:
+            speed[(path.arclength >= m.distance_m - 1e-9) & (path.arclength < end)] = typical
+    return speed
+
+
+def segment_time_s(arclength, speed):
+    """Seconds to travel arclength (n,) at speed (n,) (trapezoidal pace, as core.path)."""
+    return float(cumulative_travel_time(arclength, speed)[-1]) if len(arclength) > 1 else 0.0
+
+
+def cruise_speed(arclength, taper, duration_s):
+    """The even speed c (m/s) with travel time of min(c, taper) over arclength = duration_s,
+    by bisection; inf when even an unbounded cruise is too slow."""
+    lo, hi = CRUISE_SEARCH_M_S
+    if segment_time_s(arclength, np.minimum(hi, taper)) > duration_s:
+        return np.inf
+    for _ in range(CRUISE_ITERATIONS):
+        mid = 0.5 * (lo + hi)
+        if segment_time_s(arclength, np.minimum(mid, taper)) > duration_s:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def scheduled_path(path, marks, frame_start, scene_fps, speed_range_m_s, gait_speed_m_s=None):
+    """The Path re-timed to meet `marks` (see the module docstring).
+
+    path: the core Path with its speeds (drawn or constant, clamped, paced; no arrival
+    taper needed: the schedule tapers into the end itself). speed_range_m_s: (slowest,
+    fastest) the clips cover. gait_speed_m_s: gait -> typical speed (m/s) in the database.
+    Raises MarkError when a timing needs a cruise speed outside speed_range_m_s, or the
+    holds before a timing mark leave no time to walk."""
+    marks = along_path(marks)
+    s = path.arclength
+    holds = [m for m in marks if m.hold_s > 0.0]
+    stops = [0.0, path.length] + [m.distance_m for m in holds]
+    taper = stop_taper(s, stops)
+    speed = np.minimum(gait_speeds_along(path, marks, gait_speed_m_s), taper)
+    hold_index = {nearest_sample(path, m.distance_m): m.hold_s for m in holds}
+    lo_m_s, hi_m_s = speed_range_m_s
+    start_i, start_t = 0, 0.0
+    for m in (m for m in marks if m.timed):
+        end_i = nearest_sample(path, m.distance_m)
+        if end_i <= start_i:
+            start_t = mark_time_s(m, frame_start, scene_fps)
+            continue
+        held = sum(h for i, h in hold_index.items() if start_i <= i < end_i)
+        duration = mark_time_s(m, frame_start, scene_fps) - start_t - held
+        if duration <= 0.0:
+            raise MarkError(f"Mark {m.number} (frame {m.frame}) leaves no time to walk there: the holds before "
+                            f"it last {held:.1f} s of the {held + duration:.1f} s to it: give it a later frame or "
+                            f"shorten the holds")
+        piece = slice(start_i, end_i + 1)
+        cruise = cruise_speed(s[piece], taper[piece], duration)
+        if not lo_m_s - 1e-6 <= cruise <= hi_m_s + 1e-6:
+            needs = (s[end_i] - s[start_i]) / duration if not np.isfinite(cruise) else cruise
+            raise MarkError(f"Mark {m.number} needs {needs:.1f} m/s; the clips cover {lo_m_s:.1f}-{hi_m_s:.1f} m/s: "
+                            + ("give it a later frame" if needs > hi_m_s else
+                               "give it an earlier frame or add a hold before it"))
+        speed[piece] = np.minimum(cruise, taper[piece])
+        start_i, start_t = end_i, mark_time_s(m, frame_start, scene_fps)
+    speed = with_holds(s, speed, hold_index)
+    return Path(points=path.points, arclength=s, speed=speed, timed=path.timed, length=path.length)
+
+
+def with_holds(arclength, speed, hold_index):
+    """speed (N,) with the sample after each hold's sample slowed so that the travel time
+    grows by exactly the hold there (the time is spent at the mark; the arrival time at the
+    mark itself is unchanged). hold_index: sample index -> seconds."""
+    speed = speed.copy()
+    ds = float(arclength[1] - arclength[0]) if len(arclength) > 1 else 0.0
+    for i, hold_s in hold_index.items():
+        j = min(i + 1, len(speed) - 1)
+        if j == i or ds <= 0.0:
+            continue
+        # the two trapezoid intervals around sample j carry ds/v_j between them
+        speed[j] = 1.0 / (hold_s / ds + 1.0 / speed[j])
+    return speed
+
+
+def arrival_errors(path_s, fps, marks, frame_start, scene_fps, positions_xy=None, path=None):
+    """Per timing mark (along the path): (frames late at the scene rate, metres from the
+    mark's position at its frame). path_s (T,) progress per simulated frame at `fps`;
+    positions_xy (T, 2) and path give the distance (else nan)."""
+    out = []
+    path_s = np.asarray(path_s, dtype=np.float64)
+    for m in (m for m in along_path(marks) if m.timed):
+        reached = np.flatnonzero(path_s >= m.distance_m - 1e-6)
+        t_reached = reached[0] / fps if len(reached) else np.inf
+        late_frames = (t_reached - mark_time_s(m, frame_start, scene_fps)) * scene_fps
+        distance = np.nan
+        if positions_xy is not None and path is not None:
+            k = int(np.clip(round(mark_time_s(m, frame_start, scene_fps) * fps), 0, len(positions_xy) - 1))
+            distance = float(np.linalg.norm(positions_xy[k] - path.position_at(m.distance_m)))
+        out.append((float(late_frames), distance))
+    return out
+
+
+def nearest_distance_m(path, position_xy):
+    """Arc length (metres) of the path sample nearest to position_xy (2,) (a mark placed at
+    the 3D cursor snaps there)."""
+    d = np.linalg.norm(path.points - np.asarray(position_xy, dtype=np.float64)[:2], axis=1)
+    return float(path.arclength[int(np.argmin(d))])
+
+
+def insertion_index(distances_m, distance_m):
+    """Where a mark at distance_m goes in a list kept in order along the path."""
+    return int(np.searchsorted(np.asarray(distances_m, dtype=np.float64), distance_m, side='right'))

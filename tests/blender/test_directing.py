@@ -1,0 +1,137 @@
+"""Issue 18, directing the performance: marks on the path object (timing, holds, gaits),
+added with the operator, stored in the .blend, baked through the operator and measured on
+the bake read back from Blender (frame_set)."""
+
+import bpy
+import numpy as np
+import pytest
+
+from benchmarks import harness, path_suite
+
+FPS = 24
+ARRIVAL_FRAMES = 2.0           # the issue's tolerances for a timing mark
+ARRIVAL_M = 0.2
+HOLD_S = 2.0
+HOLD_STILL_M_S = 0.3           # a hold: root speed under this ...
+HOLD_STILL_FOR_S = 1.5         # ... for at least this long
+RUN_OVER_WALK = 1.6            # a Run segment's baked speed over the walk segment's
+
+
+@pytest.fixture(scope="module")
+def world(addon):
+    db = harness.sample_scene(addon, FPS)
+    target = harness.make_character()
+    bpy.context.scene.motion_matching.speed_mode = 'CONSTANT'
+    ad = target.animation_data
+    return target, db, (ad.action, ad.action_slot)
+
+
+def straight_path(addon, target, length_m):
+    """A straight GP path of length_m in front of the character, without marks."""
+    position, heading = harness.character_start(addon, target)
+    x = np.linspace(0.0, length_m, int(length_m * 20) + 1)
+    return harness.make_path(addon, path_suite.place(np.c_[x, np.zeros_like(x)], position, heading), None)
+
+
+def add_marks(ob, marks):
+    """Marks through the operator (at a distance), then their settings: marks [(distance, {prop: value})]."""
+    for distance, values in marks:
+        assert bpy.ops.motion_matching.add_mark(distance=distance) == {'FINISHED'}
+        mark = next(m for m in ob.motion_matching_marks if abs(m.distance - distance) < 1e-6)
+        for name, value in values.items():
+            setattr(mark, name, value)
+
+
+def bake_read_back(addon, world):
+    """(hips ground positions (T, 2) read back at the scene rate, the BakeResult)."""
+    target, db, (action, slot) = world
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    baked = target.animation_data.action
+    result = addon.bridge.bake.result_for(baked.name)
+    heads, _ = harness.read_back(target, baked, db.bone_names, [])
+    ad = target.animation_data
+    ad.action, ad.action_slot = action, slot
+    return heads[:, db.roles["hips"], :2], result
+
+
+def ground_speed(xy, fps):
+    return np.linalg.norm(np.gradient(xy, axis=0), axis=1) * fps
+
+
+def test_marks_live_on_the_path_object_and_are_saved_with_it(addon, world, tmp_path):
+    target, _, _ = world
+    ob = straight_path(addon, target, 6.0)
+    bpy.context.scene.cursor.location = (*harness.character_start(addon, target)[0], 0.0)
+    assert bpy.ops.motion_matching.add_mark() == {'FINISHED'}      # at the 3D cursor: the path start
+    add_marks(ob, [(4.0, dict(frame=90, hold=1.0, gait='RUN', facing_mode='DIRECTION', facing_angle=1.0))])
+    marks = ob.motion_matching_marks
+    assert [round(m.distance, 3) for m in marks] == [0.0, 4.0]
+    path = tmp_path / "marks.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    with bpy.data.libraries.load(str(path)) as (source, loaded):      # read back from the file
+        loaded.objects = [ob.name]
+    copy = loaded.objects[0]
+    try:
+        mark = copy.motion_matching_marks[1]
+        assert (mark.distance, mark.frame, mark.hold, mark.gait, mark.facing_mode) == \
+            (pytest.approx(4.0), 90, pytest.approx(1.0), 'RUN', 'DIRECTION')
+        assert mark.facing_angle == pytest.approx(1.0)
+    finally:
+        bpy.data.objects.remove(copy)
+    request = addon.bridge.request.from_scene(bpy.context.scene)
+    assert [m.number for m in request.marks] == [1, 2] and request.marks[1].hold_s == pytest.approx(1.0)
+    assert request.marks[1].facing_angle_rad == pytest.approx(1.0) and request.marks[1].gait == 'RUN'
+
+
+def test_three_timing_marks_are_met_within_two_frames_and_20_cm(addon, world):
+    target, db, _ = world
+    ob = straight_path(addon, target, 14.0)
+    frames = {3.0: 60, 7.0: 130, 11.0: 200}
+    add_marks(ob, [(d, dict(frame=f)) for d, f in frames.items()])
+    hips, result = bake_read_back(addon, world)
+    start = bpy.context.scene.motion_matching.frame_start
+    path = result.path
+    along = np.array([addon.core.path.nearest_forward(path, p, 0.0, window_m=path.length) for p in hips])
+    for distance, frame in frames.items():
+        k = frame - start
+        at = path.position_at(distance)
+        assert np.linalg.norm(hips[k] - at) <= ARRIVAL_M, (distance, frame, hips[k], at)
+        reached = int(np.flatnonzero(np.maximum.accumulate(along) >= distance)[0])
+        assert abs(reached - k) <= ARRIVAL_FRAMES, (distance, frame, reached + start)
+
+
+def test_a_two_second_hold_stands_still_and_walks_on(addon, world):
+    target, db, _ = world
+    ob = straight_path(addon, target, 10.0)
+    add_marks(ob, [(5.0, dict(hold=HOLD_S))])
+    hips, result = bake_read_back(addon, world)
+    still = ground_speed(hips, FPS) < HOLD_STILL_M_S
+    longest, run = 0, 0
+    for s in still:
+        run = run + 1 if s else 0
+        longest = max(longest, run)
+    assert longest / FPS >= HOLD_STILL_FOR_S, longest / FPS
+    assert result.figures["arrived"] and result.figures["end_distance_m"] < 0.5
+
+
+def test_a_run_mark_runs_its_segment_of_a_walking_path(addon, world):
+    target, db, _ = world
+    ob = straight_path(addon, target, 16.0)
+    add_marks(ob, [(8.0, dict(gait='RUN'))])
+    hips, result = bake_read_back(addon, world)
+    along = np.array([addon.core.path.nearest_forward(result.path, p, 0.0, window_m=result.path.length)
+                      for p in hips])
+    speed = ground_speed(hips, FPS)
+    walk = speed[(along > 2.5) & (along < 7.5)].mean()
+    run = speed[(along > 9.5) & (along < 14.0)].mean()
+    assert run >= RUN_OVER_WALK * walk, (walk, run)
+
+
+def test_a_timing_the_clips_cannot_meet_is_refused_before_the_bake(addon, world):
+    target, db, _ = world
+    ob = straight_path(addon, target, 14.0)
+    add_marks(ob, [(12.0, dict(frame=30))])
+    actions = len(bpy.data.actions)
+    with pytest.raises(RuntimeError, match=r"Mark 1 needs \d+\.\d m/s; the clips cover 0\.\d-\d\.\d m/s"):
+        bpy.ops.motion_matching.bake()
+    assert len(bpy.data.actions) == actions

@@ -1,0 +1,76 @@
+"""core.marks: the checks of marks and the schedule that re-times the path to meet them."""
+
+import numpy as np
+import pytest
+
+from core import marks as M
+from core.path import path_from_points
+
+FPS = 24.0
+RANGE = (0.3, 4.1)
+
+
+def straight(length_m=12.0, speed=1.4):
+    x = np.linspace(0.0, length_m, 241)
+    return path_from_points(np.c_[x, np.zeros_like(x)], None, speed_mode='CONSTANT', constant_speed=speed)
+
+
+def mark(number, distance_m, **kw):
+    return M.Mark(number=number, distance_m=distance_m, **kw)
+
+
+def test_timing_marks_are_met_by_the_schedule_with_even_speed_between():
+    path = straight()
+    marks = (mark(1, 3.0, frame=73), mark(2, 6.0, frame=121), mark(3, 10.0, frame=241))
+    timed = M.scheduled_path(path, marks, 1, FPS, RANGE)
+    for m in marks:
+        assert timed.time_at(m.distance_m) == pytest.approx((m.frame - 1) / FPS, abs=0.5 / FPS)
+    # between marks 2 and 3 (away from the stops) one even speed: 4 m in 5 s
+    middle = (timed.arclength > 6.1) & (timed.arclength < 9.9)
+    assert np.ptp(timed.speed[middle]) < 1e-6
+    assert timed.speed[middle][0] == pytest.approx(0.8, abs=0.01)
+
+
+def test_a_hold_adds_its_time_at_the_mark_and_stops_there():
+    path = straight()
+    timed = M.scheduled_path(path, (mark(1, 5.0, hold_s=2.0),), 1, FPS, RANGE)
+    brief = M.scheduled_path(path, (mark(1, 5.0, hold_s=1.0 / FPS),), 1, FPS, RANGE)
+    assert timed.time_at(5.0) == pytest.approx(brief.time_at(5.0), abs=1e-9)      # arrives as without the hold
+    assert timed.time_at(5.2) - brief.time_at(5.2) == pytest.approx(2.0 - 1.0 / FPS, abs=1e-6)
+    assert timed.speed_at(5.05) < 0.2               # the matcher's gait cost asks for a stand there
+    assert M.follows_clock((mark(1, 5.0, hold_s=2.0),)) and not M.follows_clock((mark(1, 5.0),))
+
+
+def test_a_hold_before_a_timing_mark_is_part_of_its_time():
+    path = straight()
+    marks = (mark(1, 4.0, hold_s=2.0), mark(2, 8.0, frame=1 + int(10 * FPS)))
+    timed = M.scheduled_path(path, marks, 1, FPS, RANGE)
+    assert timed.time_at(8.0) == pytest.approx(10.0, abs=0.5 / FPS)
+
+
+def test_gait_marks_set_their_segment_speed_unless_a_timing_mark_decides():
+    path = straight()
+    timed = M.scheduled_path(path, (mark(1, 6.0, gait='RUN'),), 1, FPS, RANGE, {'RUN': 3.2, 'WALK': 1.3})
+    assert timed.speed_at(4.0) == pytest.approx(1.4)
+    assert timed.speed_at(8.0) == pytest.approx(3.2)
+
+
+def test_a_timing_the_clips_cannot_meet_says_the_speed_it_needs():
+    path = straight()
+    with pytest.raises(M.MarkError, match=r"Mark 2 needs 6\.\d m/s; the clips cover 0\.3-4\.1 m/s"):
+        M.scheduled_path(path, (mark(1, 3.0, frame=73), mark(2, 9.0, frame=73 + 24)), 1, FPS, RANGE)
+    with pytest.raises(M.MarkError, match=r"Mark 1 needs 0\.\d m/s"):
+        M.scheduled_path(path, (mark(1, 3.0, frame=1 + 24 * 30),), 1, FPS, RANGE)
+
+
+@pytest.mark.parametrize("marks, words", [
+    ((mark(1, 3.0, frame=100), mark(2, 6.0, frame=50)), "frame order"),
+    ((mark(1, 3.0, frame=1),), "Frame Start"),
+    ((mark(1, 3.0, hold_s=0.01),), "shorter than one frame"),
+    ((mark(1, 3.0, gait='skip'),), "no clip has"),
+    ((mark(1, 3.0, facing_mode='TARGET', facing_target='Hero'),), "character itself"),
+    ((mark(1, 30.0),), "path is 12.00 m long"),
+])
+def test_bad_marks_are_refused_with_a_clear_message(marks, words):
+    with pytest.raises(M.MarkError, match=words):
+        M.check(marks, 12.0, 1, FPS, character_name="Hero", tags={"walk", "run", "stand"})
