@@ -10,25 +10,28 @@ Exact methods, which return the same frame for every query:
 
 - ``'brute'``: one vectorised scan over every candidate row (a matrix-vector product, then
   an exact re-costing of the near-ties).
-- ``'boxes'``: Daniel Holden's two-level bounding boxes (orangeduck, Motion-Matching): the
-  candidate rows are cut into small boxes of 16 consecutive frames grouped into large boxes
-  of 64. Motion is smooth, so consecutive frames have close features and the small boxes are
-  tight. The lower bounds of all large boxes are computed at once (vectorised); the small
-  boxes of the 64 most promising large boxes give a first best (their 16 lowest-bound small
-  boxes are scanned); every large box whose bound can still beat it adds its small boxes;
-  then the small boxes are scanned in ascending lower-bound order, in growing batches, until
-  the best cost is below the next lower bound. Large boxes leave out the dims in which they
-  span more than LOOSE_EXTENT_STDS standard deviations (the feet over a gait cycle): those
-  add almost nothing to the bound, and a bound over fewer dims is still a lower bound.
+- ``'boxes'``: two-level bounding boxes after Daniel Holden's (orangeduck, Motion-Matching):
+  the candidate rows are laid out in cells of a k-d partition of the features (``kd_order``:
+  median splits along the widest principal axis), small boxes of 16 rows grouped into large
+  boxes of 256, each box bounded along the principal axes. Holden cuts consecutive frames
+  instead (``box_order='time'``, kept for comparison); on a database of many similar takes
+  (a capture's repeats, the tiled benchmark database) time boxes overlap each other and
+  prune little, the k-d cells hold the similar poses of every take together. The lower
+  bounds of all large boxes are computed at once (vectorised); the small boxes of the 8
+  most promising large boxes give a first best (their 8 lowest-bound small boxes are
+  scanned); every large box whose bound can still beat it adds its small boxes; then the
+  small boxes are scanned in ascending lower-bound order, in growing batches, until the best
+  cost is below the next lower bound. Large boxes leave out the dims in which they span
+  more than LOOSE_EXTENT_STDS standard deviations: those add almost nothing to the bound,
+  and a bound over fewer dims is still a lower bound.
 - ``'kdtree'``: scipy.spatial.cKDTree, the k nearest grown until a valid one is certain.
   Kept for comparison: on 27-D motion features with the current neighbourhood excluded it
   is about as fast as the boxes (benchmarks/bench_search.py), so 'auto' does not pick it.
 
 ``'auto'`` scans by brute force up to ``AUTO_BRUTE_MAX_ROWS`` candidate rows and uses the
 boxes above. The brute scan ranks rows with one BLAS matrix-vector product and re-costs
-exactly only the rows within rounding of the best, so it is fast: on the real bundled
-database (13,600 frames) it beats both the boxes and the kd-tree, whose pruning is weak
-when the query's trajectory is far from the pose's own (benchmarks/bench_search.py).
+exactly only the rows within rounding of the best; it is the simplest exact method and as
+fast as any on a few thousand rows (benchmarks/bench_search.py, bench_scale_database.py).
 
 Ties: among rows of equal cost the lowest frame index is returned by every method. Every
 method computes a row's cost with ``squared_distance`` on the same float32 row (bit-identical
@@ -49,13 +52,14 @@ A query marks excluded rows and sparse costs in a buffer: one query at a time pe
 import numpy as np
 from scipy.spatial import cKDTree
 
-SMALL_BOX_FRAMES = 16
-LARGE_BOX_FRAMES = 64
-SEED_LARGE_BOXES = 64       # large boxes with the lowest bounds, searched first for a good best
-FIRST_SCAN_BOXES = 16       # small boxes scanned for that first best; later batches grow 2x, 8x, ...
+SMALL_BOX_FRAMES = 16      # rows per small box
+LARGE_BOX_FRAMES = 256     # rows per large box (a multiple of the small)
+SEED_LARGE_BOXES = 8        # large boxes with the lowest bounds, searched first for a good best
+FIRST_SCAN_BOXES = 8        # small boxes scanned for that first best; later batches grow 2x, 8x, ...
 LOOSE_EXTENT_STDS = 2.0     # large-box bounds skip dims whose boxes span more (they prune nothing)
 AUTO_BRUTE_MAX_ROWS = 50_000  # 'auto': brute up to here, boxes above (see the module docstring)
 METHODS = ("auto", "brute", "boxes", "kdtree")
+BOX_ORDERS = ("kd", "time")
 
 # A lower bound only prunes when it exceeds the best cost times this: float32 rounding of the
 # bound (relative, ~1e-6 over 27 terms) can never prune the box of the true nearest row.
@@ -120,6 +124,31 @@ def _smallest(values, k):
     return np.argpartition(values, k)[:k]
 
 
+def kd_order(points, small, large):
+    """Order (M,) of rows points (M, D) that makes every run of `small` consecutive rows (and
+    of `large`, a multiple of small) a cell of a k-d partition: recursive splits at the median
+    of the widest dimension, at multiples of `large` (then of `small`), so the cells are
+    aligned with the boxes."""
+    order = np.arange(len(points))
+    segments = [(0, len(points))]
+    while segments:
+        split = []
+        for a, b in segments:
+            size = b - a
+            if size <= small:
+                continue
+            unit = large if size > large else small
+            units = -(-size // unit)
+            m = a + unit * -(-units // 2)                   # the first half of the units, rounded up
+            rows = order[a:b]
+            p = points[rows]
+            dim = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+            order[a:b] = rows[np.argpartition(p[:, dim], m - a)]
+            split += [(a, m), (m, b)]
+        segments = split
+    return order
+
+
 class RowCost:
     """A non-negative cost per frame added to the matching cost, prepared for one index.
 
@@ -172,13 +201,17 @@ class SearchIndex:
     features: (N, D) float32, normalised and weighted.
     candidate_mask: (N,) bool, or None for all rows; False rows are never returned.
     method: 'auto', 'brute', 'boxes' or 'kdtree'; ``self.method`` is the one used.
-    small_box_frames, large_box_frames: box sizes in frames (large a multiple of small).
+    small_box_frames, large_box_frames: box sizes in rows (large a multiple of small).
+    box_order: 'kd' (rows in cells of a k-d partition) or 'time' (consecutive frames).
     """
 
     def __init__(self, features, candidate_mask=None, method="auto",
-                 small_box_frames=SMALL_BOX_FRAMES, large_box_frames=LARGE_BOX_FRAMES):
+                 small_box_frames=SMALL_BOX_FRAMES, large_box_frames=LARGE_BOX_FRAMES, box_order="kd"):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, not {method!r}")
+        if box_order not in BOX_ORDERS:
+            raise ValueError(f"box_order must be one of {BOX_ORDERS}, not {box_order!r}")
+        self.box_order = box_order
         if large_box_frames % small_box_frames:
             raise ValueError("large_box_frames must be a multiple of small_box_frames")
         features = np.asarray(features, dtype=np.float32)
@@ -206,10 +239,24 @@ class SearchIndex:
     def _build_boxes(self, small_frames, large_frames):
         m, d = self.rows.shape
         padded = -(-max(m, 1) // large_frames) * large_frames
-        rows = np.zeros((padded, d), np.float32)
-        rows[:m] = self.rows
         valid = np.arange(padded) < m
         per_large = large_frames // small_frames
+
+        # Boxes are bounded along the principal axes of the features: a rotation keeps every
+        # distance, and the features are strongly correlated (feet with hips, positions with
+        # velocities), so boxes aligned with them are much tighter than axis-aligned ones.
+        self._basis = principal_axes(self.rows)
+        pca = self.rows @ self._basis
+        # Box position i holds compact row self._order[i]: the cells of a k-d partition
+        # ('kd'), or consecutive frames ('time', Holden's layout).
+        self._order = kd_order(pca, small_frames, large_frames) if self.box_order == "kd" else np.arange(m)
+        self._position = np.empty(m, np.int64)
+        self._position[self._order] = np.arange(m)
+        self._order_padded = np.concatenate([self._order, np.full(padded - m, np.iinfo(np.int64).max)])
+        rows = np.zeros((padded, d), np.float32)
+        rows[:m] = self.rows[self._order]
+        rows_pca = np.zeros((padded, d))
+        rows_pca[:m] = pca[self._order]
 
         self._small = small_frames
         self._rows_boxed = rows.reshape(-1, small_frames, d)              # (S, small, D)
@@ -217,11 +264,6 @@ class SearchIndex:
         self._penalty = np.where(valid, 0.0, np.inf).astype(np.float32)
         self._penalty_boxed = self._penalty.reshape(-1, small_frames)     # (S, small)
 
-        # Boxes are bounded along the principal axes of the features: a rotation keeps every
-        # distance, and the features are strongly correlated (feet with hips, positions with
-        # velocities), so boxes aligned with them are much tighter than axis-aligned ones.
-        self._basis = principal_axes(self.rows)
-        rows_pca = rows @ self._basis
         centre, half = box_extents(rows_pca, valid, small_frames)
         self._small_centre = centre.reshape(-1, per_large, d)             # (L, per_large, D)
         self._small_half = half.reshape(-1, per_large, d)
@@ -250,7 +292,7 @@ class SearchIndex:
         boxed = small_min = large_min = None
         if self.method == "boxes":
             padded = np.zeros(self._penalty.shape, np.float32)
-            padded[:len(compact)] = compact
+            padded[:len(compact)] = compact[self._order]
             boxed = padded.reshape(-1, self._small)
             # Padding rows (cost 0) are never returned (penalty +inf), so leave them out of the minima.
             valid = (np.arange(len(padded)) < len(compact)).reshape(boxed.shape)
@@ -349,19 +391,21 @@ class SearchIndex:
     # -- bounding boxes ----------------------------------------------------------------
 
     def _nearest_boxes(self, query, ranges, row_cost=None):
-        sparse_rows, sparse_costs = (), ()
+        marked = [self._position[lo:hi] for lo, hi in ranges]
+        sparse = ()
         if row_cost is not None:
             sparse_rows, sparse_costs = self._sparse_rows(row_cost)
-            self._penalty[sparse_rows] = sparse_costs
-        for lo, hi in ranges:
-            self._penalty[lo:hi] = np.inf
+            sparse = self._position[sparse_rows]
+            self._penalty[sparse] = sparse_costs
+        for positions in marked:
+            self._penalty[positions] = np.inf
         try:
             return self._search_boxes(query, row_cost)
         finally:
-            for lo, hi in ranges:
-                self._penalty[lo:hi] = 0.0
-            if len(sparse_rows):
-                self._penalty[sparse_rows] = 0.0
+            for positions in marked:
+                self._penalty[positions] = 0.0
+            if len(sparse):
+                self._penalty[sparse] = 0.0
 
     def _search_boxes(self, query, row_cost=None):
         rotated = (query.astype(np.float64) @ self._basis).astype(np.float32)
@@ -416,10 +460,12 @@ class SearchIndex:
         if self._scan_cost is not None:
             extra = self._scan_cost[small] + extra
         cost += extra
-        flat = int(np.argmin(cost))  # boxes ascending: the first minimum is the lowest row
-        c = cost.flat[flat]
+        c = cost.min()
         if c <= best_cost:
-            row = int(small[flat // self._small]) * self._small + flat % self._small
+            # Among rows of equal cost the lowest compact row (frame) wins, whatever the box order.
+            tied = np.flatnonzero(cost.ravel() == c)
+            positions = small[tied // self._small] * self._small + tied % self._small
+            row = int(self._order_padded[positions].min())
             if c < best_cost or row < best_row:
                 return c, row
         return best_cost, best_row

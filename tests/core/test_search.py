@@ -69,13 +69,13 @@ def test_brute_agrees_with_plain_numpy(db20k):
         assert i == j or abs(np.sum((features[i] - q) ** 2) - d) <= 1e-4 * max(d, 1.0)
 
 
-@pytest.mark.parametrize("n_frames", [20_000, 100_000])
-def test_boxes_and_brute_agree_on_motion_like_data(n_frames):
+@pytest.mark.parametrize("n_frames, box_order", [(20_000, "kd"), (100_000, "kd"), (20_000, "time")])
+def test_boxes_and_brute_agree_on_motion_like_data(n_frames, box_order):
     features, mask, _ = motion_like_features(n_frames, seed=n_frames)
     rng = np.random.default_rng(n_frames + 1)
     mask &= rng.random(n_frames) > 0.05
     brute = search.SearchIndex(features, mask, method="brute")
-    boxes = search.SearchIndex(features, mask, method="boxes")
+    boxes = search.SearchIndex(features, mask, method="boxes", box_order=box_order)
     assert boxes.method == "boxes"
     blend, src_b = controller_queries(features, mask, 500, "blend", seed=7)
     noisy, src_n = controller_queries(features, mask, 300, "noisy", seed=8)
@@ -162,6 +162,17 @@ def test_costs_are_bit_identical_whatever_the_batch_shape():
         pick = rng.choice(len(boxed), k, replace=False)
         np.testing.assert_array_equal(search.squared_distance(boxed[pick], q), full.reshape(-1, 16)[pick])
     assert search.squared_distance(rows[17], q) == full[17]
+
+
+def test_kd_order_makes_aligned_cells():
+    rng = np.random.default_rng(16)
+    points = rng.normal(size=(1000, 5))
+    order = search.kd_order(points, 16, 64)
+    assert sorted(order) == list(range(1000))
+    # Every run of 64 (then 16) rows is split off from the rest along one dimension: cells
+    # are compact, so their extents are far smaller than the data's.
+    cells = points[order[:960]].reshape(-1, 16, 5)
+    assert np.mean(np.ptp(cells, axis=1)) < 0.5 * np.mean(np.ptp(points, axis=0))
 
 
 def test_box_lower_bounds_never_exceed_costs():
