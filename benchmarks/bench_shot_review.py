@@ -26,15 +26,16 @@ def old_foot_lock(addon):
     correction, no hips drop, each clip's own floor (for the figure's 'before')."""
     ik, fl = addon.core.ik, addon.core.footlock
     saved = (ik.SOFT_REACH_M, ik.LOCK_BLEND_IN_S, fl.OFFSET_SMOOTHING_FRAMES, fl.HEIGHT_CORRECTION_SMOOTHING_FRAMES,
-             fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION)
+             fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION, fl.HIPS_SHIFT_MAX_M, fl.HEEL_RAISE_MAX_DEG)
     ik.SOFT_REACH_M, ik.LOCK_BLEND_IN_S = 0.0, 0.0
     fl.OFFSET_SMOOTHING_FRAMES = fl.HEIGHT_CORRECTION_SMOOTHING_FRAMES = 0.0
     fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION = 0.0, 2.0  # (no standing clip: no floor re-base)
+    fl.HIPS_SHIFT_MAX_M = fl.HEEL_RAISE_MAX_DEG = 0.0       # (no body move, no heel raise)
     try:
         yield
     finally:
         (ik.SOFT_REACH_M, ik.LOCK_BLEND_IN_S, fl.OFFSET_SMOOTHING_FRAMES, fl.HEIGHT_CORRECTION_SMOOTHING_FRAMES,
-         fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION) = saved
+         fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION, fl.HIPS_SHIFT_MAX_M, fl.HEEL_RAISE_MAX_DEG) = saved
 
 
 def operator_bake(addon, harness, db, target, name):

@@ -1,12 +1,13 @@
 """Foot locking: planted toes stay where they landed (two-bone leg IK), released smoothly."""
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 from . import defaults, fk, ik, quat
 from .output import BakedMotion
 from .sampling import gaussian_smooth
 
-UNLOCK_RADIUS_M = 0.15      # a toe dragged farther than this from its lock is let go
+UNLOCK_RADIUS_M = 0.6       # a toe dragged farther than this from its lock is let go
 HEIGHT_SMOOTHING_FRAMES = 2.0  # Gaussian sigma: the source height steps where the bake jumps
 OFFSET_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of the lock's correction: locks blend in and out
 HEIGHT_CORRECTION_SMOOTHING_FRAMES = 0.8  # ...and of its height part (kept short: toes keep their height)
@@ -14,6 +15,12 @@ STAND_CLIP_FRACTION = 0.9    # a clip standing this much of its frames is a capt
 STAND_BLEND_FRAMES = 4.0     # Gaussian sigma: standing toes go onto the captured stand's floor over this
 HIPS_DROP_MAX_M = 0.06         # the hips go down at most this much so that planted feet reach the floor
 HIPS_DROP_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that drop (it eases in and out)
+HIPS_SHIFT_MAX_M = 0.45        # the body moves at most this far toward a planted foot out of reach
+HIPS_SHIFT_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that move
+LANDING_FOLLOWS_SHIFT = 0.75  # a foot lands this share of the body's move toward the last plant along
+HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about its toe tip (heel up)
+HEEL_RAISE_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of that turn
+HIPS_SHIFT_PASSES = 3          # the locks move with the body: solved again this many times
 
 
 def leg_chain(skeleton, roles, side):
@@ -47,11 +54,112 @@ def planted_height_offsets(db):
     return np.nan_to_num(medians - reference)
 
 
+def _reach_m(gpos, upleg, knee, foot):
+    """(F,) how far the ankle may be from the hip joint with the leg short of its soft reach."""
+    return (np.linalg.norm(gpos[:, knee] - gpos[:, upleg], axis=1) + np.linalg.norm(
+        gpos[:, foot] - gpos[:, knee], axis=1)) - ik.REACH_MARGIN_M - ik.SOFT_REACH_M
+
+
+def _widest_within(v, frames):
+    """v (F, 3): at each frame the longest vector of v within +-frames frames (so that a
+    smoothed version still reaches every peak)."""
+    out, best = v.copy(), np.linalg.norm(v, axis=1)
+    for k in range(1, int(frames) + 1):
+        for a, b in ((slice(k, None), slice(None, -k)), (slice(None, -k), slice(k, None))):
+            m = np.linalg.norm(v[b], axis=1)
+            longer = m > best[a]
+            out[a][longer], best[a][longer] = v[b][longer], m[longer]
+    return out
+
+
+def _move_world(gpos, root_location, delta, matrix_world, skeleton):
+    """Every bone moved by delta (F, 3) world metres: new world positions and root location."""
+    m = np.asarray(matrix_world, np.float64)
+    delta_arm = delta @ np.linalg.inv(m)[:3, :3].T
+    rest_rot = quat.from_matrix(skeleton.rest[0, :3, :3])
+    return gpos + delta[:, None], root_location + quat.mul_vec(quat.inv(rest_rot), delta_arm)
+
+
+def toe_tip(skeleton, chain, grot, gpos):
+    toe = chain[3]
+    return skeleton.tail(toe, grot[:, toe], gpos[:, toe])
+
+
+def _ankle_targets(skeleton, chain, grot, gpos, contact, toe_height, floor_z, dt, release_halflife_s,
+                   unlock_radius_m, lock_at):
+    """(F, 3) where the ankle goes so that the toe tip is held: at its lock (exactly, the
+    whole plant, ground plane) while in contact, at the source clip's height always.
+    lock_at (F, 3): where a plant starting at each frame locks (the animation's toe tip
+    before the body moved toward planted feet, so that moves do not carry on)."""
+    upleg, knee, foot, toe = chain
+    # Pin the toe tip (what touches the floor); the ankle moves with the tip's correction
+    # so the foot keeps its orientation.
+    tip = toe_tip(skeleton, chain, grot, gpos)
+    targets, _ = ik.foot_lock_targets(tip, contact, dt, release_halflife_s, unlock_radius_m,
+                                      blend_in_s=ik.LOCK_BLEND_IN_S, lock_at=lock_at)
+    # The lock holds the tip in place on the ground plane; its height is the one the
+    # source clip had (the contact may begin a little above the floor, and blending two
+    # clips after a jump would otherwise skim a swinging foot along it).
+    targets[:, 2] = floor_z + gaussian_smooth(toe_height, HEIGHT_SMOOTHING_FRAMES)
+    correction = targets - tip
+    # Outside plants the correction is smoothed in time, so that releases blend out over a
+    # few frames (the lock's blend-in eases it in); inside, the toe stays exactly where
+    # it was planted.
+    smooth = gaussian_smooth(correction[:, :2], OFFSET_SMOOTHING_FRAMES)
+    correction[:, :2] = np.where(contact[:, None], correction[:, :2], smooth)
+    correction[:, 2] = gaussian_smooth(correction[:, 2], HEIGHT_CORRECTION_SMOOTHING_FRAMES)
+    return gpos[:, foot] + correction
+
+
+def _heel_raise(hip, ankle, tip, reach, contact):
+    """Rotations (F, 4) of a planted foot about its toe tip (F, 3) that bring its ankle
+    (F, 3) within reach (F,) of the hip joint (F, 3) where it is not (the heel rises, the
+    toe stays), eased in and out; and the ankle so turned (F, 3)."""
+    to_hip, to_ankle = hip - tip, ankle - tip
+    d, r = np.linalg.norm(to_hip, axis=1), np.linalg.norm(to_ankle, axis=1)
+    cos_want = (d ** 2 + r ** 2 - reach ** 2) / np.maximum(2.0 * d * r, 1e-12)
+    want = np.arccos(np.clip(cos_want, -1.0, 1.0))
+    now = np.arccos(np.clip(np.sum(to_hip * to_ankle, axis=1) / np.maximum(d * r, 1e-12), -1.0, 1.0))
+    short = contact & (np.linalg.norm(ankle - hip, axis=1) > reach)
+    angle = np.clip(np.where(short, now - want, 0.0), 0.0, np.radians(HEEL_RAISE_MAX_DEG))
+    if not angle.any():
+        return np.tile([1.0, 0.0, 0.0, 0.0], (len(angle), 1)), ankle
+    angle = gaussian_smooth(maximum_filter1d(angle, 3), HEEL_RAISE_SMOOTHING_FRAMES)
+    axis = np.cross(to_ankle, to_hip)
+    axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-12)
+    turn = quat.from_axis_angle(axis, angle)
+    return turn, tip + quat.mul_vec(turn, to_ankle)
+
+
+def _hips_shift(gpos, chains, ankle_targets):
+    """(F, 3) horizontal world move of the whole body toward the ankle targets its legs
+    cannot reach short of their soft reach (the root moves instead of a planted foot)."""
+    need = np.zeros((len(gpos), 3))
+    for chain, target in zip(chains, ankle_targets):
+        if chain is None:
+            continue
+        upleg, knee, foot, _ = chain
+        to_target = target - gpos[:, upleg]
+        reach = _reach_m(gpos, upleg, knee, foot)
+        across = np.linalg.norm(to_target[:, :2], axis=1)
+        allowed = np.sqrt(np.maximum(reach ** 2 - to_target[:, 2] ** 2, 0.0))
+        short = np.maximum(across - allowed, 0.0)
+        need[:, :2] += to_target[:, :2] * (short / np.maximum(across, 1e-9))[:, None]
+    length = np.linalg.norm(need, axis=1)
+    need *= (np.minimum(length, HIPS_SHIFT_MAX_M) / np.maximum(length, 1e-12))[:, None]
+    if not need.any():
+        return need
+    return gaussian_smooth(_widest_within(need, 2.0 * HIPS_SHIFT_SMOOTHING_FRAMES), HIPS_SHIFT_SMOOTHING_FRAMES)
+
+
 def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
               unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0):
     """BakedMotion with the legs re-solved so toes in contact (db.contacts of the rows
     played) do not slide and every toe tip is as high above the floor (z = floor_z) as in
-    the source clip; feet keep their orientation."""
+    the source clip; feet keep their orientation. Where a leg cannot reach its planted
+    toe (a root correction or a clip switch moved the body away from it), the body moves
+    toward the foot instead of the foot sliding: down (at most HIPS_DROP_MAX_M) and across
+    (at most HIPS_SHIFT_MAX_M)."""
     local_rest = fk.rest_locals(skeleton)
     rotations = baked.rotations.copy()
     # World space, so that the floor is z = floor_z whatever the rig's object transform;
@@ -81,45 +189,47 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         tip = skeleton.tail(toe, grot[:, toe], gpos[:, toe])
         want = gpos[:, foot] - gpos[:, upleg]
         want[:, 2] += floor_z + toe_height[:, k] - tip[:, 2]
-        reach = (np.linalg.norm(gpos[:, knee] - gpos[:, upleg], axis=1) + np.linalg.norm(
-            gpos[:, foot] - gpos[:, knee], axis=1)) - ik.REACH_MARGIN_M - ik.SOFT_REACH_M
+        reach = _reach_m(gpos, upleg, knee, foot)
         across = np.sum(want[:, :2] ** 2, axis=1)
         need = -want[:, 2] - np.sqrt(np.maximum(reach ** 2 - across, 0.0))
         drop = np.maximum(drop, np.clip(need, 0.0, HIPS_DROP_MAX_M))
     drop = np.minimum(gaussian_smooth(drop, HIPS_DROP_SMOOTHING_FRAMES) * 1.5, HIPS_DROP_MAX_M) if drop.any() else drop
     root_location = baked.root_location
     if drop.any():
-        gpos = gpos.copy()
-        gpos[..., 2] -= drop[:, None]
-        m = np.asarray(matrix_world, np.float64)
         delta = np.zeros((len(drop), 3))
         delta[:, 2] = -drop
-        delta_arm = delta @ np.linalg.inv(m)[:3, :3].T
-        rest_rot = quat.from_matrix(skeleton.rest[0, :3, :3])
-        root_location = baked.root_location + quat.mul_vec(quat.inv(rest_rot), delta_arm)
-    for k, side in enumerate(("left", "right")):
-        chain = leg_chain(skeleton, db.roles, side)
+        gpos, root_location = _move_world(gpos, root_location, delta, matrix_world, skeleton)
+
+    landings = [None if chain is None else toe_tip(skeleton, chain, grot, gpos) for chain in chains]
+
+    moved = np.zeros((len(rotations), 3))
+
+    def ankle_targets():
+        return [None if chain is None else _ankle_targets(
+            skeleton, chain, grot, gpos, contacts[:, k], toe_height[:, k], floor_z, dt, release_halflife_s,
+            unlock_radius_m, landings[k] + LANDING_FOLLOWS_SHIFT * moved) for k, chain in enumerate(chains)]
+
+    # The body moves toward planted toes its legs cannot reach (solved a few times: each
+    # move changes what the legs reach); feet land where the animation puts them.
+    targets = ankle_targets()
+    for _ in range(HIPS_SHIFT_PASSES if HIPS_SHIFT_MAX_M > 0.0 else 0):
+        shift = _hips_shift(gpos, chains, targets)
+        if not shift.any():
+            break
+        gpos, root_location = _move_world(gpos, root_location, shift, matrix_world, skeleton)
+        moved += shift
+        targets = ankle_targets()
+    for chain, ankle_target in zip(chains, targets):
         if chain is None:
             continue
         upleg, knee, foot, toe = chain
-        # Pin the toe tip (what touches the floor); the ankle moves with the tip's correction
-        # so the foot keeps its orientation.
-        tip = skeleton.tail(toe, grot[:, toe], gpos[:, toe])
-        targets, _ = ik.foot_lock_targets(tip, contacts[:, k], dt, release_halflife_s, unlock_radius_m,
-                                          blend_in_s=ik.LOCK_BLEND_IN_S)
-        # The lock holds the tip in place on the ground plane; its height is the one the
-        # source clip had (the contact may begin a little above the floor, and blending two
-        # clips after a jump would otherwise skim a swinging foot along it).
-        targets[:, 2] = floor_z + gaussian_smooth(toe_height[:, k], HEIGHT_SMOOTHING_FRAMES)
-        # The correction itself is smoothed in time: locks and releases blend over a few
-        # frames instead of starting and stopping the foot dead (a knee snap at heel strike).
-        correction = targets - tip
-        correction[:, :2] = gaussian_smooth(correction[:, :2], OFFSET_SMOOTHING_FRAMES)
-        correction[:, 2] = gaussian_smooth(correction[:, 2], HEIGHT_CORRECTION_SMOOTHING_FRAMES)
-        ankle_target = gpos[:, foot] + correction
+        # What the body's move left out of reach: the heel rises about the planted toe.
+        tip_target = ankle_target + toe_tip(skeleton, chain, grot, gpos) - gpos[:, foot]
+        turn, ankle_target = _heel_raise(gpos[:, upleg], ankle_target, tip_target,
+                                         _reach_m(gpos, upleg, knee, foot), contacts[:, chains.index(chain)])
         new_up, new_knee = ik.two_bone_ik(gpos[:, upleg], gpos[:, knee], gpos[:, foot], ankle_target,
                                           grot[:, upleg], grot[:, knee], soft_m=ik.SOFT_REACH_M)
-        foot_global = grot[:, foot]
+        foot_global = quat.mul(turn, grot[:, foot])
         parent_of_up = skeleton.parents[upleg]
         base_up = quat.mul(grot[:, parent_of_up], local_rest[0][upleg]) if parent_of_up >= 0 \
             else np.broadcast_to(local_rest[0][upleg], new_up.shape)

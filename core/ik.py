@@ -13,7 +13,8 @@ from . import defaults, quat, spring
 
 REACH_MARGIN_M = 0.005          # the chain never quite straightens (knee snap) nor folds fully
 SOFT_REACH_M = 0.04             # foot locking: the last this much of the reach eases in (soft limit)
-LOCK_BLEND_IN_S = 0.1           # a lock takes hold over this much of a contact's start
+LOCK_BLEND_IN_S = 0.0           # a lock may take hold over this much of a contact's start (foot locking
+                                # eases locks in before the contact instead: a blend inside it moves the toe)
 
 
 def _norm(v):
@@ -164,7 +165,7 @@ def blend_in_weights(contact, frames):
 
 
 def foot_lock_targets(positions, contact, dt_s, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
-                      unlock_radius_m=None, blend_in_s=0.0):
+                      unlock_radius_m=None, blend_in_s=0.0, lock_at=None):
     """IK targets (F, 3) and weights (F,) that lock a foot (or toe) while in contact.
 
     positions: (F, 3) the animated (unlocked) world positions, metres; contact: (F,) bool;
@@ -205,7 +206,8 @@ def foot_lock_targets(positions, contact, dt_s, release_halflife_s=defaults.FOOT
             off, w = released(frames)
             targets[free_from:start] += off
             weight[free_from:start] = w
-        lock = positions[start] + (released(np.array([start]))[0][0] if release is not None else 0.0)
+        landing = positions[start] if lock_at is None else lock_at[start]
+        lock = landing + (released(np.array([start]))[0][0] if release is not None else 0.0)
         if unlock_radius_m is not None:
             far = np.flatnonzero(np.linalg.norm(positions[start:stop] - lock, axis=-1) > unlock_radius_m)
             if len(far):

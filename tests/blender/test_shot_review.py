@@ -15,6 +15,7 @@ STANDING_HEIGHT_M = 0.01       # standing toe height within this of the captured
 LONGEST_REPEAT_S = 2.0
 REPLAYS_IN_A_ROW = 2
 HIPS_DIP_MARGIN_M = 0.03
+PLANT_DRIFT_M = 0.03           # a planted toe tip moves at most this far during a plant
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +55,16 @@ def test_1_knees_are_as_smooth_as_the_source_and_never_clamped(addon, world, nam
     assert review["knee_jerk_deg_s2"] <= limit, (name, review["knee_jerk_deg_s2"], limit)
     knees = shot_review.knee_bones(db)
     assert shot_review.reach_limited_frames(heads, db.roles, knees, addon.core.ik.REACH_MARGIN_M) == 0
+
+
+# Corners, a hairpin, a figure-8 crossing under the body, the re-join from 2 m off the path
+# and a running S-curve: root corrections and clip switches move the body, not a planted foot.
+@pytest.mark.parametrize("name", ["straight_walk", "zigzag", "figure8", "hairpin", "off_path_start", "stop_and_go",
+                                  "run_s_curve"])
+def test_2_planted_toes_stay_where_they_landed(addon, world, name):
+    target, db, source, _ = world
+    review, _, _ = baked(addon, world, name)
+    assert review["plant_drift_m"] <= PLANT_DRIFT_M, (name, review["plant_drift_m"], review["plant_drift_frame"])
 
 
 @pytest.mark.parametrize("name", ["stop_and_go"])
