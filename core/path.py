@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
-from scipy.interpolate import make_interp_spline
 
 from . import defaults
 from .errors import MotionMatchingError
@@ -188,12 +187,37 @@ def uniform_arclength(length_m, spacing_m):
 
 def linear_in_arclength(arclength, values):
     """The piecewise-linear function of arc length through values (N, D) at `arclength`
-    (N,) metres, non-decreasing (scipy.interpolate.BSpline of degree 1): called with arc
-    lengths s (...) inside [arclength[0], arclength[-1]], it returns (..., D). A repeated
-    arc length (a zero-length segment, no shape) keeps its first value."""
+    (N,) metres, non-decreasing (PiecewiseLinear): called with arc lengths s (...) inside
+    [arclength[0], arclength[-1]], it returns (..., D). A repeated arc length (a
+    zero-length segment, no shape) keeps its first value."""
     arclength = np.asarray(arclength, dtype=np.float64)
     keep = np.r_[True, np.diff(arclength) > 0]
-    return make_interp_spline(arclength[keep], np.asarray(values, dtype=np.float64)[keep], k=1)
+    return PiecewiseLinear(arclength[keep], np.asarray(values, dtype=np.float64)[keep])
+
+
+class PiecewiseLinear:
+    """Linear interpolation through values (N, D) at increasing knots x (N,), linear
+    extrapolation outside (as scipy's degree-1 BSpline). The segment is found by bisection
+    (np.searchsorted): the bake evaluates it every frame, and a BSpline's evaluation walks
+    its knots linearly from the first, a cost that grows with the path."""
+
+    def __init__(self, x, values):
+        self.x = np.asarray(x, dtype=np.float64)
+        self.values = np.asarray(values, dtype=np.float64)
+        if len(self.x) == 1:                        # a single knot: constant
+            self.x = np.r_[self.x, self.x + 1.0]
+            self.values = np.concatenate([self.values, self.values])
+        self.slopes = np.diff(self.values, axis=0) / np.diff(self.x)[:, None]
+
+    def __call__(self, s):
+        s = np.asarray(s, dtype=np.float64)
+        last = len(self.x) - 2
+        if s.ndim == 0:                              # the common call: one arc length, kept cheap
+            x = float(s)
+            i = min(max(int(self.x.searchsorted(x, side='right')) - 1, 0), last)
+            return self.values[i] + (x - self.x[i]) * self.slopes[i]
+        i = np.clip(self.x.searchsorted(s, side='right') - 1, 0, last)
+        return self.values[i] + (s - self.x[i])[..., None] * self.slopes[i]
 
 
 def resample(points, arclength, s):

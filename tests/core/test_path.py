@@ -192,3 +192,27 @@ def test_gentle_slope_is_not_a_vertical_stroke():
     x = np.linspace(0.0, 3.0, 100)
     p = path.path_from_points(np.c_[x, np.zeros(100), 0.8 * x])   # 39-degree ramp
     assert p.length == pytest.approx(3.0)
+
+
+def test_piecewise_linear_matches_the_degree_1_spline_and_does_not_scan():
+    """Path.position_at / tangent_at run every frame: the same values as scipy's degree-1
+    BSpline (which walks its knots linearly), at a cost that does not grow with the path."""
+    import time
+    from scipy.interpolate import make_interp_spline
+    rng = np.random.default_rng(3)
+    x = np.r_[0.0, np.cumsum(rng.uniform(0.01, 0.1, 4999))]
+    v = rng.normal(size=(5000, 2))
+    f, g = path.PiecewiseLinear(x, v), make_interp_spline(x, v, k=1)
+    q = np.r_[rng.uniform(-1.0, x[-1] + 1.0, 2000), x]
+    np.testing.assert_allclose(f(q), g(q), atol=1e-12)
+    np.testing.assert_allclose(np.array([f(s) for s in q[::97]]), g(q[::97]), atol=1e-12)
+    assert f(q.reshape(-1, 2)).shape == (len(q) // 2, 2, 2) and f(1.0).shape == (2,)
+    timings = []
+    for n in (500, 500_000):
+        knots = np.linspace(0.0, 0.05 * n, n)
+        h = path.PiecewiseLinear(knots, np.zeros((n, 2)))
+        started = time.perf_counter()
+        for s in np.linspace(0.9, 1.0, 300) * knots[-1]:
+            h(s)
+        timings.append(time.perf_counter() - started)
+    assert timings[1] < 3.0 * timings[0] + 0.01, timings
