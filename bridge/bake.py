@@ -291,6 +291,11 @@ class BakeJob:
         settings = replace(self.request.match, max_duration_s=self.max_duration_s)
         if core_marks.follows_clock(self.request.marks):      # timing marks, holds: on schedule
             settings = replace(settings, follow_clock=True)
+        if self.request.marks:                                # facings at the holds and the end
+            settings = replace(settings, end_facing_rad=core_marks.end_facing_rad(self.path, self.request.marks))
+            windows = core_marks.hold_facings(self.match_path, self.request.marks)
+            if windows:
+                facing = core_marks.HoldFacing(facing or matching.FacingModel(), windows)
         steps = matching.simulation_steps(self.db, search_index(self.db), self.match_path, position, heading, pose,
                                           settings, facing, record=self.request.record)
         while True:

@@ -270,3 +270,68 @@ def nearest_distance_m(path, position_xy):
 def insertion_index(distances_m, distance_m):
     """Where a mark at distance_m goes in a list kept in order along the path."""
     return int(np.searchsorted(np.asarray(distances_m, dtype=np.float64), distance_m, side='right'))
+
+
+# --- facing at holds and at the end -----------------------------------------------------
+
+def facing_of(mark, at_xy):
+    """World facing angle (radians) a mark asks for at ground point at_xy (2,), or None
+    for 'PATH' (and for a target at that very point)."""
+    if mark.facing_mode == 'DIRECTION':
+        return float(mark.facing_angle_rad)
+    if mark.facing_mode == 'TARGET' and mark.facing_target_xy is not None:
+        to = np.asarray(mark.facing_target_xy, dtype=np.float64) - np.asarray(at_xy, dtype=np.float64)
+        if np.linalg.norm(to) > 1e-6:
+            return float(np.arctan2(to[1], to[0]))
+    return None
+
+
+def end_facing_rad(path, marks):
+    """The facing (radians) the end pose takes: the last mark's (along the path) that asks
+    for one, or None (the bake keeps the heading it arrives with)."""
+    for m in reversed(along_path(marks)):
+        angle = facing_of(m, path.position_at(path.length))
+        if angle is not None:
+            return angle
+    return None
+
+
+def hold_facings(path, marks):
+    """[(arrive_s, leave_s, angle_rad)] on the schedule `path` (core.marks.scheduled_path)
+    for every hold whose mark asks for a facing."""
+    out = []
+    for m in along_path(marks):
+        angle = facing_of(m, path.position_at(m.distance_m))
+        if m.hold_s > 0.0 and angle is not None:
+            i = nearest_sample(path, m.distance_m)
+            leave = min(i + 2, len(path.arclength) - 1)
+            out.append((float(path.travel_time[i]), float(path.travel_time[leave]), angle))
+    return out
+
+
+class HoldFacing:
+    """A facing model (core.matching.FacingModel) around another: during a hold with a
+    facing (hold_facings, seconds on the schedule's clock) the future faces that way; the
+    rest is the inner model's."""
+
+    def __init__(self, inner, windows):
+        self.inner, self.windows, self.clock_s = inner, list(windows), 0.0
+
+    def reset(self, position, heading):
+        self.clock_s = 0.0
+        self.inner.reset(position, heading)
+
+    def update(self, position, heading, velocity_world, dt):
+        self.clock_s += dt
+        self.inner.update(position, heading, velocity_world, dt)
+
+    def directions(self, future, position, heading):
+        directions = np.array(self.inner.directions(future, position, heading), dtype=np.float64)
+        t = self.clock_s + np.asarray(future.times_s, dtype=np.float64)
+        for arrive_s, leave_s, angle in self.windows:
+            inside = (t >= arrive_s) & (t <= leave_s)
+            directions[inside] = (np.cos(angle), np.sin(angle))
+        return directions
+
+    def details(self, future):
+        return self.inner.details(future)

@@ -9,6 +9,7 @@ itself (with inertialized transitions) is assembled afterwards by `core.inertial
 """
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from .trajectory import future_trajectory
 
 class MatchingError(MotionMatchingError):
     pass
+
+
+END_FACING_TOLERANCE_RAD = np.radians(10.0)   # the end pose has turned to end_facing_rad within this
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,9 @@ class MatchSettings:
     # own timing is at the current time, not where the character is (timing marks and
     # holds, core.marks): a late character catches up and a hold ends on time.
     follow_clock: bool = False
+    # end_facing_rad: the world facing the end pose turns to (the last mark's), None: the
+    # heading it arrives with.
+    end_facing_rad: Optional[float] = None
 
 
 @dataclass
@@ -225,7 +232,8 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             # Close enough: ask to stand where we are, facing on, rather than for the small
             # shuffling steps that would bring the root onto the exact end point.
             future.positions = np.tile(position, (len(times), 1))
-            future.directions = np.tile([np.cos(heading), np.sin(heading)], (len(times), 1))
+            end = heading if settings.end_facing_rad is None else settings.end_facing_rad
+            future.directions = np.tile([np.cos(end), np.sin(end)], (len(times), 1))
         return future
 
     feet_features = (feat.LEFT_FOOT_POSITION, feat.RIGHT_FOOT_POSITION)
@@ -291,7 +299,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             pull *= settings.max_correction_speed_m_s / pull_speed
         position = position + pull * dt
         facing.update(position, heading, velocity_world, dt)
-        if not future.arrived:
+        if not future.arrived or settings.end_facing_rad is not None:
             want = future.directions[0]
             error = feat.wrap_angle(np.arctan2(want[1], want[0]) - heading)
             turn = np.clip(error * settings.correction_rate_per_s, -settings.max_correction_turn_rad_s,
@@ -359,7 +367,9 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             if s >= path.length - 1e-6 and np.dot(position - end, end_tangent) > settings.arrival_radius_m:
                 end_reason = 'walked_past_end'
                 break                                     # walked past the end: no stop to play
-            still_s = still_s + dt if near_end and np.linalg.norm(velocity_world) < 0.25 else 0.0
+            facing_done = settings.end_facing_rad is None or \
+                abs(feat.wrap_angle(settings.end_facing_rad - heading)) < END_FACING_TOLERANCE_RAD
+            still_s = still_s + dt if near_end and facing_done and np.linalg.norm(velocity_world) < 0.25 else 0.0
             if still_s >= settings.settle_s or arrival_s >= settings.arrival_timeout_s:
                 arrived = bool(near_end)
                 end_reason = 'arrived' if arrived else 'arrival_timeout'
