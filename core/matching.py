@@ -140,13 +140,14 @@ def root_motion(db, row):
     return np.array([db.root_velocity[row, 0], db.root_velocity[row, 1], db.root_angular_velocity[row]])
 
 
-def slowest_walk_m_s(db, floor_m_s=0.3):
-    """The database's slowest walking speed (m/s): the 5th percentile of the root speed of
-    its walking candidate frames (core.gait), at least floor_m_s; floor_m_s without any."""
+def slowest_walk_m_s(db, percentile=25.0, floor_m_s=0.3):
+    """The database's slowest walking speed (m/s): a low percentile of the root speed of its
+    walking candidate frames (core.gait; lower ones are the starts, stops and turns on the
+    spot), at least floor_m_s; floor_m_s without any."""
     walking = db.candidate & (np.asarray(db.gait) == gait.WALK)
     if not np.any(walking):
         return floor_m_s
-    return max(floor_m_s, float(np.percentile(np.linalg.norm(db.root_velocity[walking], axis=1), 5)))
+    return max(floor_m_s, float(np.percentile(np.linalg.norm(db.root_velocity[walking], axis=1), percentile)))
 
 
 def automatic_max_duration_s(path, db, settings=None):

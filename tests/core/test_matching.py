@@ -154,3 +154,23 @@ def test_inertialization_has_no_pop_at_a_jump(db):
     # The raw jump between the clips is much larger than any inertialized frame-to-frame step.
     assert raw_step[29, 1:].max() > 3 * step[29, 1:].max()
     assert step[:, 1:].max() < 0.2
+
+
+def test_the_automatic_cap_follows_the_path(db):
+    """Max Length 0 (the default): the cap is the longer of the path's duration at its own
+    speeds and its length at the database's slowest walk, with a margin, for any length."""
+    index = search.SearchIndex(db.normalised_features, db.candidate)
+    slowest = matching.slowest_walk_m_s(db)
+    settings = matching.MatchSettings()
+    assert settings.max_duration_s == 0.0
+    for length, speed in ((5.0, 1.4), (800.0, 1.4), (50.0, 0.3)):
+        p = path.path_from_points(np.array([[0.0, 0.0, 0.0], [length, 0.0, 0.0]]), speed_mode='CONSTANT',
+                                         constant_speed=speed)
+        cap = matching.automatic_max_duration_s(p, db, settings)
+        need = max(length / speed, length / slowest)
+        assert need * (1 + settings.max_duration_margin) < cap <= need * 1.3 + settings.max_duration_extra_s
+    p = path.path_from_points(np.array([[0.0, 0.0, 0.0], [6.0, 0.0, 0.0]]), speed_mode='CONSTANT', constant_speed=1.2)
+    sim = matching.simulate(db, index, p, np.zeros(2), 0.0, settings=matching.MatchSettings(max_duration_s=1.0))
+    assert sim.capped and sim.end_reason == 'cap' and sim.max_duration_s == 1.0 and len(sim.rows) == 30
+    sim = matching.simulate(db, index, p, np.zeros(2), 0.0)
+    assert not sim.capped and sim.max_duration_s == pytest.approx(matching.automatic_max_duration_s(p, db))
