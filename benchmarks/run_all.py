@@ -186,6 +186,12 @@ def key_table(report, figure_dir=""):
                      f"path {ss['ms_per_frame_worst']:.2f}); matching {sp.get('simulate', 0):.2f}, pose + feet "
                      f"{sp.get('pose', 0) + sp.get('foot_locking', 0):.2f}, keyframe writing "
                      f"{sp.get('write', 0):.2f} | {goals.goal_text('ms_per_frame')} |")
+    sc = report.get("scale_path") or {}
+    for mode, ratio in sc.get("ratio", {}).items():
+        per = [r for r in sc["rows"] if r["mode"] == mode]
+        lines.append(f"| Bake CPU ms/frame (after the set-up) against path length, {mode} | "
+                     + ", ".join(f"{r['duration_s']:g} s: {r['run_cpu_ms_per_frame']:.2f}" for r in per)
+                     + f" (longest / shortest {ratio:.2f}) | within 20% |")
     pt = report.get("pace_training")
     lines.append("| Pace network training (operator, whole database) | "
                  + (f"{pt['seconds']:.1f} s ({pt['epochs']} epochs, CPU)" if pt and pt.get("seconds") else
@@ -336,6 +342,12 @@ def write_report(report, output, figure_links):
     lines.append("")
     for mode in suite["modes"]:
         lines += [f"#### {mode}", ""] + timing_table(suite["records"], mode) + [""]
+    import bench_scale_path
+    lines += ["### Bake cost against path length", "",
+              "benchmarks/bench_scale_path.py: a winding walk of about 10 s, 1 min and 10 min of drawn time "
+              "(path_suite.meander), one BakeJob each with keys written, Max Length automatic. The per-frame "
+              "cost should not grow with the path (issue 16: within 20% from 10 s to 10 min). "
+              "Plot: [scale_path.png](scale_path.png)", ""] + bench_scale_path.table_lines(report.get("scale_path")) + [""]
     lines += ["### Pace network training", ""]
     pt = report.get("pace_training")
     if pt and pt.get("seconds"):
@@ -413,7 +425,7 @@ def write_report(report, output, figure_links):
                           "end when the bake stopped):", ""]
             lines += [f"- {set_name}, {mode}: " + "; ".join(
                 f"{name} {f['end_distance_m']:.2f} m short after {f['duration_s']:.0f} s"
-                + (" (stopped at Max Duration)" if f.get("capped") else "") for name, f in bakes)
+                + (" (stopped at the Max Length cap)" if f.get("capped") else "") for name, f in bakes)
                 for (set_name, mode), bakes in unfinished.items()]
         untimed = fpaths.get("corners_untimed")
         if untimed:
@@ -554,6 +566,16 @@ def main(argv=None):
         report["facing_paths"] = bench_facing_paths.compare(
             addon, db, target, bench_facing_paths.path_sets(facing_count, seed=FACING_SEED), log=log)
 
+    log("bake cost against path length ...")
+    try:
+        import bench_scale_path
+        durations = (10.0, 60.0) if args.quick else bench_scale_path.DURATIONS_S
+        modes = tuple(m for m in bench_scale_path.MODES if m in suite["modes"])
+        report["scale_path"] = bench_scale_path.run(addon, target, durations, modes, log=log)
+        bench_scale_path.plot(report["scale_path"], output / "scale_path.png")
+    except Exception as e:  # noqa: BLE001  (the report says what failed)
+        report["scale_path"] = dict(error=f"{type(e).__name__}: {e}")
+
     log("search ...")
     recorded = [q for (mode, _), d in data.items() for q in d["queries"]]
     report["search"] = dict(
@@ -588,6 +610,8 @@ def main(argv=None):
             figure_links.append((f"Top-down: {r['path']} ({mode})", f"paths/{pathlib.Path(p).name}"))
             if mode == main_mode:
                 items.append((r["path"], data[(mode, r["path"])], r))
+    if (output / "scale_path.png").exists():
+        figure_links.append(("Bake cost per frame against path length (log-log)", "scale_path.png"))
     figure_links.insert(2, (f"The path suite from above ({main_mode})",
                             pathlib.Path(figures.suite_grid(output / "suite_topdown.png", items)).name))
 

@@ -420,3 +420,50 @@ def test_a_scaled_rig_walks_the_path_without_sliding(addon, world, scale):
     assert figures["error"] <= goals.PATH_ERROR_MEAN_M * max(scale, 1.0), figures
     assert figures["end"] <= goals.END_DISTANCE_M * max(scale, 1.0), figures
     assert abs(figures["floor"]) <= 0.02 * max(scale, 1.0), figures
+
+
+@pytest.mark.parametrize("escape", [False, True])
+def test_the_modal_bake_steps_to_the_end_or_escapes_mid_write(addon, world, monkeypatch, escape):
+    """The operator's modal loop (timer events, one step of BakeJob.run each here): to the
+    end it reports like execute(); Esc while the keys are being written leaves the scene
+    as it was (no half action)."""
+    from types import SimpleNamespace
+    target, db = world
+    harness.suite_path(addon, "straight_walk", target)
+    module = addon.operators.bake
+    monkeypatch.setattr(module, "STEP_BUDGET_S", 0.0)
+    op_class = module.MOTION_MATCHING_OT_bake
+
+    class Operator:
+        modal, _finish, _fail, step_for = op_class.modal, op_class._finish, op_class._fail, op_class.step_for
+
+        def __init__(self):
+            self.reports, self.ended = [], False
+
+        def report(self, level, message):
+            self.reports.append((next(iter(level)), message))
+
+        def end_modal(self, context):
+            self.ended = True
+
+    progress = []
+    context = SimpleNamespace(scene=bpy.context.scene,
+                              window_manager=SimpleNamespace(progress_update=progress.append))
+    op = Operator()
+    op._job = addon.bridge.bake.BakeJob(addon.bridge.request.from_scene(bpy.context.scene))
+    op._steps = op._job.run()
+    before = scene_snapshot()
+    state = {'RUNNING_MODAL'}
+    assert op.modal(context, SimpleNamespace(type='MOUSEMOVE')) == {'PASS_THROUGH'}
+    while state == {'RUNNING_MODAL'}:
+        writing = len(bpy.data.actions) > len(before["actions"])
+        state = op.modal(context, SimpleNamespace(type='ESC' if escape and writing else 'TIMER'))
+    assert op.ended and progress == sorted(progress) and len(progress) > 10
+    if escape:
+        assert state == {'CANCELLED'} and op.reports == [('WARNING', "Bake cancelled; nothing was changed")]
+        assert 85 <= progress[-1] < 100
+        assert scene_snapshot() == before
+    else:
+        assert state == {'FINISHED'} and progress[-1] == 100
+        assert op.reports[-1][0] == 'INFO' and op.reports[-1][1].startswith("Baked '")
+        assert target.animation_data.action.name == bpy.context.scene.motion_matching.result_action
