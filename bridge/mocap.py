@@ -1,10 +1,13 @@
 """BVH import onto armatures with Blender's own importer, units detected from the skeleton."""
 
 import os
+import tempfile
 
 import bpy
+import numpy as np
 
-from ..core import bvh
+from ..core import bvh, quat
+from . import armature
 from .armature import SOURCE_FPS_PROP
 
 DATABASE_COLLECTION = "Motion Database"
@@ -54,20 +57,121 @@ def _importer_message(error):
     return lines[-1] if lines else "unknown error"
 
 
-def _import_one(context, path, factor):
-    """Blender's BVH importer on one file, into the context's scene; returns the new objects."""
+def _import_fast(context, path, header, factor, folder):
+    """_import_one of a one-frame copy, then every frame keyed by _write_keys; Blender's
+    full import of the file when that cannot key it."""
+    if FAST_KEYS and header.motion is not None:
+        made = _import_one(context, _one_frame_copy(path, header, folder), factor, shown=path)
+        arm = [ob for ob in made if ob.type == 'ARMATURE']
+        if len(arm) == 1 and _write_keys(arm[0], header, factor):
+            return made
+        for ob in made:
+            data, action = ob.data, ob.animation_data.action if ob.animation_data else None
+            bpy.data.objects.remove(ob)
+            if data is not None and data.users == 0:
+                bpy.data.armatures.remove(data)
+            if action is not None and action.users == 0:
+                bpy.data.actions.remove(action)
+    return _import_one(context, path, factor)
+
+
+def _import_one(context, path, factor, shown=None):
+    """Blender's BVH importer on one file, into the context's scene; returns the new
+    objects. shown: the file to name in messages (default `path`)."""
     before = set(bpy.data.objects)
+    shown = shown or path
     try:
         with context.temp_override(collection=context.scene.collection):
             bpy.ops.import_anim.bvh(filepath=path, target='ARMATURE', global_scale=factor, frame_start=1,
                                     use_fps_scale=False, update_scene_fps=False, update_scene_duration=False,
                                     rotate_mode='NATIVE', axis_forward='-Z', axis_up='Y')
     except (RuntimeError, ValueError, TypeError) as e:
-        raise bvh.BVHError(f"Blender's BVH importer failed on '{path}' ({_importer_message(e)})") from None
+        raise bvh.BVHError(f"Blender's BVH importer failed on '{shown}' ({_importer_message(e)})") from None
     new = [ob for ob in bpy.data.objects if ob not in before]
     if not any(ob.type == 'ARMATURE' for ob in new):
-        raise bvh.BVHError(f"Blender's BVH importer made no armature from '{path}'")
+        raise bvh.BVHError(f"Blender's BVH importer made no armature from '{shown}'")
     return new
+
+
+# Blender's importer writes every keyframe from Python one by one, which is most of an
+# import's time; with FAST_KEYS it imports a one-frame copy of each file (the armature,
+# rotation modes, F-curves and axis conversion exactly as it makes them) and the add-on
+# writes the keys of all frames at once from its own parse of the file (_write_keys).
+FAST_KEYS = True
+AXIS_CONVERSION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # BVH Y up, -Z forward -> Z up
+LINEAR = 1                      # Keyframe.interpolation 'LINEAR' as foreach_set takes it
+
+
+def _one_frame_copy(path, header, folder):
+    """A copy of the BVH file `path` holding only its first motion row, named as the file
+    (Blender names the armature and action after it), in `folder`."""
+    with open(path, "rb") as f:
+        text = f.read().decode("utf-8", errors="replace")
+    lines = text.splitlines()
+    motion = next(i for i, line in enumerate(lines) if line.strip().upper() == "MOTION")
+    first = " ".join(repr(float(v)) for v in header.motion[0])
+    copy = os.path.join(folder, os.path.basename(path))
+    with open(copy, "w", encoding="utf-8") as f:
+        f.write("\n".join(lines[:motion + 1] + ["Frames: 1", f"Frame Time: {header.frame_time_s!r}", first]) + "\n")
+    return copy
+
+
+def _bone_eulers(angles_rad, file_order, rest, mode):
+    """Blender Eulers (F, 3) (x, y, z) in pose-bone rotation `mode` of the BVH rotations
+    `angles_rad` (F, 3) (x, y, z; applied in the reverse of the file's channel order
+    `file_order`, as Blender's importer reads them) about the bone's rest axes `rest`
+    (3, 3), each axis unwrapped over the frames (Blender keeps successive keys compatible)."""
+    q_rest = quat.from_matrix(rest)
+    q = quat.mul(quat.mul(quat.inv(q_rest), quat.from_euler(angles_rad, file_order[::-1])), q_rest)
+    return np.unwrap(quat.to_euler(q, mode), axis=0)
+
+
+def _set_keys(curve, times, values):
+    points = curve.keyframe_points
+    if len(points) < len(times):
+        points.add(len(times) - len(points))
+    points.foreach_set("co", np.stack([times, values], axis=1).astype(np.float32).ravel())
+    points.foreach_set("interpolation", np.full(len(times), LINEAR, dtype=np.int32))
+    curve.update()
+
+
+def _write_keys(ob, header, factor):
+    """Key every frame of the BVH motion (header.motion) on armature `ob`, imported by
+    Blender's importer from a one-frame copy: the values its importer would key (locations
+    relative to the rest head in the bone's rest frame, Eulers in the pose bone's mode of
+    the rotation about the bone's rest axes). False, keying nothing, when a joint has no
+    bone or curve of its name (Blender renamed it)."""
+    bag = armature.channelbag_of(ob)
+    if bag is None:
+        return False
+    curves = {(fc.data_path, fc.array_index): fc for fc in bag.fcurves}
+    times = np.arange(1, header.frame_count + 1, dtype=np.float64)
+    column = 0
+    plan = []
+    for j, name in enumerate(header.joint_names):
+        channels = header.channels[j]
+        index = {c: column + k for k, c in enumerate(channels)}
+        column += len(channels)
+        pose_bone = ob.pose.bones.get(name)
+        if pose_bone is None:
+            return False
+        base = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
+        rest = AXIS_CONVERSION.T @ np.array(ob.data.bones[name].matrix_local)[:3, :3]   # before the axis turn
+        if any(c.endswith("position") for c in channels):
+            loc = np.stack([header.motion[:, index[a + "position"]] if a + "position" in index
+                            else np.zeros(header.frame_count) for a in "xyz"], axis=1) * factor
+            values = (loc - factor * header.offsets[j]) @ rest        # rest^-1 = rest^T, row vectors
+            plan += [(curves.get((f"{base}.location", k)), values[:, k]) for k in range(3)]
+        if any(c.endswith("rotation") for c in channels):
+            order = "".join(c[0].upper() for c in channels if c.endswith("rotation"))
+            angles = np.radians(np.stack([header.motion[:, index[a + "rotation"]] for a in "xyz"], axis=1))
+            values = _bone_eulers(angles, order, rest, pose_bone.rotation_mode)
+            plan += [(curves.get((f"{base}.rotation_euler", k)), values[:, k]) for k in range(3)]
+    if any(curve is None for curve, _ in plan):
+        return False
+    for curve, values in plan:
+        _set_keys(curve, times, values)
+    return True
 
 
 class _StagingScene:
@@ -114,9 +218,9 @@ def import_bvh_files(context, paths, scale=None, fps=None, progress=None, databa
     imported = []
     try:
         coll = database_collection(scene)
-        with _StagingScene(context):
+        with _StagingScene(context), tempfile.TemporaryDirectory(prefix="pmm_bvh_") as folder:
             for n, (path, header, unit, factor) in enumerate(checked):
-                for ob in _import_one(bpy.context, path, factor):
+                for ob in _import_fast(bpy.context, path, header, factor, folder):
                     for other in list(ob.users_collection):
                         other.objects.unlink(ob)
                     if ob.type != 'ARMATURE':

@@ -188,8 +188,8 @@ def import_with_failing_importer(t):
     mocap = t.addon.bridge.mocap
     real = mocap._import_one
 
-    def failing(context, path, factor):
-        made = real(context, path, factor)
+    def failing(context, path, factor, **kwargs):
+        made = real(context, path, factor, **kwargs)
         if path.endswith("Bad.bvh"):
             raise mocap.bvh.BVHError(f"Blender's BVH importer failed on '{path}' (simulated after it made "
                                      f"{len(made)} object(s))")

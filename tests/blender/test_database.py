@@ -209,3 +209,32 @@ def test_rigs_with_constraints_are_read_through_the_depsgraph(addon, accad):
     angle = np.linalg.norm(quat.to_scaled_angle_axis(quat.abs(quat.mul(fast.rotations, quat.inv(slow.rotations)))), axis=-1)
     assert angle.max() < 1e-4
     np.testing.assert_allclose(fast.root_location, slow.root_location, atol=1e-4)
+
+
+@pytest.mark.parametrize("clip", [CMU_CLIP, ACCAD_DIR / "Male2_C9_RunBackwardsTurnRunForward.bvh",
+                                  ACCAD_DIR / "Male2_A1_Stand.bvh"])
+def test_import_keys_match_blenders_importer(addon, clip):
+    """Import Mocap keys every frame itself (bridge.mocap.FAST_KEYS) on the armature Blender's
+    importer makes from a one-frame copy: the same armature, curves, rotation modes, frame
+    range and poses as Blender's importer on the whole file."""
+    mocap = addon.bridge.mocap
+    made = {}
+    for fast in (False, True):
+        mocap.FAST_KEYS = fast
+        try:
+            bpy.ops.wm.read_homefile(use_empty=True)
+            ob = next(iter(import_clips([clip]).values()))
+            bag = addon.bridge.armature.channelbag_of(ob)
+            made[fast] = (addon.bridge.armature.read_clip(ob, bpy.context.scene),
+                          [pb.rotation_mode for pb in ob.pose.bones], tuple(ob.animation_data.action.frame_range),
+                          sorted((fc.data_path, fc.array_index, len(fc.keyframe_points)) for fc in bag.fcurves),
+                          [tuple(b.head_local) + tuple(b.tail_local) for b in ob.data.bones],
+                          {fc.keyframe_points[0].interpolation for fc in bag.fcurves})
+        finally:
+            mocap.FAST_KEYS = True
+    full, fast = made[False], made[True]
+    assert full[1:4] == fast[1:4] and full[5] == fast[5] == {'LINEAR'}
+    np.testing.assert_allclose(full[4], fast[4], atol=1e-6)
+    dot = np.abs(np.sum(full[0].rotations * fast[0].rotations, axis=-1))
+    assert np.all(dot > 1 - 1e-9)
+    np.testing.assert_allclose(full[0].root_location, fast[0].root_location, atol=1e-5)
