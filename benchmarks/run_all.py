@@ -348,6 +348,12 @@ def write_report(report, output, figure_links):
               "(path_suite.meander), one BakeJob each with keys written, Max Length automatic. The per-frame "
               "cost should not grow with the path (issue 16: within 20% from 10 s to 10 min). "
               "Plot: [scale_path.png](scale_path.png)", ""] + bench_scale_path.table_lines(report.get("scale_path")) + [""]
+    import bench_import
+    lines += ["### Import of many BVH clips", "",
+              "benchmarks/bench_import.py: the bundled clips copied to 200 files, imported in one Import Mocap "
+              "call into an empty scene, and the same files through Blender's own importer file by file in "
+              "the scene (the add-on's import before issue 16).", ""] + bench_import.table_lines(
+                  report.get("import_scale")) + [""]
     lines += ["### Pace network training", ""]
     pt = report.get("pace_training")
     if pt and pt.get("seconds"):
@@ -660,6 +666,14 @@ def main(argv=None):
                                     "pace_facing.png"))
         except Exception as e:  # noqa: BLE001
             report["pace_evaluation"] = dict(error=f"pace network evaluation failed: {type(e).__name__}: {e}")
+
+    log("import of many clips ...")       # last: it empties the scene
+    try:
+        import bench_import
+        report["import_scale"] = bench_import.run(addon, clips=40 if args.quick else 200, compare=not args.quick,
+                                                  log=log)
+    except Exception as e:  # noqa: BLE001  (the report says what failed)
+        report["import_scale"] = dict(error=f"{type(e).__name__}: {e}")
 
     try:
         report["machine"]["load_average_end"] = os.getloadavg()
