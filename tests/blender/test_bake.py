@@ -467,3 +467,33 @@ def test_the_modal_bake_steps_to_the_end_or_escapes_mid_write(addon, world, monk
         assert state == {'FINISHED'} and progress[-1] == 100
         assert op.reports[-1][0] == 'INFO' and op.reports[-1][1].startswith("Baked '")
         assert target.animation_data.action.name == bpy.context.scene.motion_matching.result_action
+
+
+def test_a_library_override_target_keeps_its_bake(addon, world, tmp_path):
+    """A linked rig is refused (tests/blender/test_bad_inputs.py), its library override is
+    baked onto: the action is on the override and is in the saved file."""
+    target, db = world
+    rig = target.copy()
+    rig.data = target.data.copy()
+    rig.name = "Library Rig"
+    library = tmp_path / "rigs.blend"
+    bpy.data.libraries.write(str(library), {rig}, fake_user=True)
+    bpy.data.objects.remove(rig)
+    with bpy.data.libraries.load(str(library), link=True) as (_, linked):
+        linked.objects = ["Library Rig"]
+    bpy.context.scene.collection.objects.link(linked.objects[0])
+    override = linked.objects[0].override_create(remap_local_usages=True)
+    settings = bpy.context.scene.motion_matching
+    try:
+        settings.target = override
+        harness.suite_path(addon, "straight_walk", override)
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = override.animation_data.action.name
+        assert baked.startswith("Library Rig_") and baked == settings.result_action
+        saved = tmp_path / "scene.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(saved), copy=True)
+        with bpy.data.libraries.load(str(saved), link=True) as (_, again):
+            again.objects = ["Library Rig"]
+        assert again.objects[0].animation_data.action.name == baked
+    finally:
+        settings.target = target
