@@ -199,9 +199,11 @@ def test_panels_draw_with_a_database_path_target_and_results(scene, ui):
     gp_path(scene, straight(), times=np.arange(len(straight())) * 0.1 / 1.4)
     settings.result_action, settings.result_frames = "Baked", 240
     settings.result_path_error_mean, settings.result_path_error_max = 0.051, 0.2
+    settings.result_arrived, settings.result_end_reason = False, 'walked_past_end'
     log = draw_all_panels()
     labels = [text for kind, text in log if kind == "label"]
     assert "Male2_B3_Walk" in labels
+    assert "Arrived" in labels and "no: walked past the end" in labels
     assert any("4.0 m, drawn 1.4-1.4 m/s" in text for text in labels), labels
     assert not any("No target" in text or "No path" in text for text in labels)
     assert "mean 0.05 m, max 0.20 m" in labels
