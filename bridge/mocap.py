@@ -6,7 +6,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from ..core import bvh, quat
+from ..core import bvh, database, quat
 from . import armature
 from .armature import SOURCE_FPS_PROP
 
@@ -23,19 +23,27 @@ def database_collection(scene, create=True):
     return coll
 
 
-def check_files(paths, scale=None, database_fps=30.0, mirror=True):
+def check_files(paths, scale=None, database_fps=30.0, mirror=True, fps=None):
     """[(path, BVHHeader, unit name, metres per unit)] for BVH files, each read in full and
-    checked (core.bvh.read_header, check_motion); raises bvh.BVHError for the first bad file."""
+    checked (core.bvh.read_header, check_motion; fps: the rate set by hand, else each file's
+    own), all together within the import's memory limit; raises bvh.BVHError for the first
+    bad file."""
     if not paths:
         raise bvh.BVHError("No files chosen: pick one or more .bvh files")
     checked = []
+    values = 0
     for path in paths:
         if not os.path.isfile(path):
             raise bvh.BVHError(f"'{path}' does not exist")
-        header = bvh.read_header(path)
+        header = bvh.read_header(path, fps)
         unit, factor = ("manual", scale) if scale else bvh.detect_unit(header)
         bvh.check_motion(path, header, factor, database_fps, mirror)
         checked.append((path, header, unit, factor))
+        values += header.frame_count * header.channel_count
+    need = values * database.IMPORT_BYTES_PER_VALUE
+    if need > database.MEMORY_LIMIT_BYTES:
+        raise bvh.BVHError(f"{len(paths)} files of {values:,} motion values need about {need / 1e9:.1f} GB to "
+                           f"import, over the {database.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; import them in parts")
     return checked
 
 
@@ -209,7 +217,7 @@ def import_bvh_files(context, paths, scale=None, fps=None, progress=None, databa
     created is removed again and the BVHError names the file. progress(fraction) is called
     after each file. Returns [(object, unit name, scale)].
     """
-    checked = check_files(paths, scale, database_fps, mirror)
+    checked = check_files(paths, scale, database_fps, mirror, fps)
     scene = context.scene
     view_layer = context.view_layer
     before = _ids()

@@ -174,7 +174,7 @@ def _frames_header(path, lines, k):
         raise BVHError(f"'{path}' is truncated: 'Frames: N' and 'Frame Time: T' must follow MOTION") from e
 
 
-def read_header(path):
+def read_header(path, fps=None):
     """Parse and check a whole BVH file, motion included; raises BVHError naming what is
     wrong (and the line), so that Blender's importer never meets a file it cannot read.
 
@@ -182,7 +182,8 @@ def read_header(path):
     '{', OFFSET and, for joints, CHANNELS), finite OFFSETs, known channel names, that
     `Frames:` is at least 1 and equals the number of motion rows, that every row holds the
     channel count of finite numbers, and that the frame time is within the limits
-    (core.database.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S).
+    (core.database.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S). fps: the frame rate the user sets
+    for the clip instead of its Frame Time (then the header's `frame_time_s` is 1 / fps).
     """
     text = _decode(path)
     lines = [(n, ln.split()) for n, ln in enumerate(text.splitlines(), 1) if ln.strip()]
@@ -190,6 +191,8 @@ def read_header(path):
         raise BVHError(f"'{path}' is not a BVH file: it must start with HIERARCHY")
     names, parents, offsets, end_sites, end_parents, channels, k = _hierarchy(path, lines)
     frame_count, frame_time_s = _frames_header(path, lines, k)
+    if fps:
+        frame_time_s = 1.0 / fps
     if frame_count < 1:
         raise BVHError(f"'{path}' holds no motion (Frames: {frame_count})")
     problem = database.frame_time_problem(frame_time_s)

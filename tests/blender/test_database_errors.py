@@ -88,3 +88,14 @@ def test_unusable_cache_directory_warns_and_builds_in_memory(scene, addon, tmp_p
         assert bpy.ops.motion_matching.build_database() == {'FINISHED'}
     finally:
         prefs.cache_directory = ""
+
+
+def test_manual_frame_rate_imports_a_file_with_a_wrong_frame_time(scene, tmp_path):
+    """Frame Time: 500 is refused (test_bad_inputs.py); with the rate set by hand it imports."""
+    path = tmp_path / "Slow.bvh"
+    path.write_text(WALK.read_text().replace("Frame Time:\t0.0333333", "Frame Time: 500"))
+    assert "Frame Time: 500" in path.read_text()
+    with pytest.raises(RuntimeError, match="frame time of 500 s"):
+        bpy.ops.motion_matching.import_mocap(filepath=str(path))
+    assert bpy.ops.motion_matching.import_mocap(filepath=str(path), fps_mode='MANUAL', fps=30.0) == {'FINISHED'}
+    assert bpy.data.objects["Slow"]["motion_matching_fps"] == 30.0

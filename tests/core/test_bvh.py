@@ -190,3 +190,13 @@ def _with_extra_bones(rig, count):
         parents.append(1 if k == 0 else len(names) - 2)
         lengths.append(0.01)
     return skeleton.Skeleton(names, np.array(parents), np.array(rest), np.array(lengths))
+
+
+def test_a_frame_rate_set_by_hand_replaces_a_wrong_frame_time(tmp_path):
+    path = tmp_path / "slow.bvh"
+    path.write_text(re.sub(r"Frame Time:\s*\S+", "Frame Time: 500", WALK.read_text()))
+    with pytest.raises(bvh.BVHError, match="outside 0.001 s to 1 s"):
+        bvh.read_header(str(path))
+    header = bvh.read_header(str(path), fps=30.0)
+    assert header.fps == pytest.approx(30.0)
+    bvh.check_motion(str(path), header, 0.01, 30.0)
