@@ -14,15 +14,13 @@ from . import quat
 def rest_locals(skeleton):
     """Per bone, the rest transform relative to the parent: (B, 4) rotations, (B, 3) offsets."""
     rest = skeleton.rest
-    rest_rot = quat.from_matrix(rest[:, :3, :3])
-    local_rot = rest_rot.copy()
+    local_rot = quat.from_matrix(rest[:, :3, :3])
     local_pos = rest[:, :3, 3].copy()
-    for i, parent in enumerate(skeleton.parents):
-        if parent >= 0:
-            inv_parent = np.linalg.inv(rest[parent])
-            m = inv_parent @ rest[i]
-            local_rot[i] = quat.from_matrix(m[:3, :3])
-            local_pos[i] = m[:3, 3]
+    child = np.flatnonzero(np.asarray(skeleton.parents) >= 0)
+    if len(child):   # all bones at once (the database build calls this per clip)
+        m = np.linalg.inv(rest[np.asarray(skeleton.parents)[child]]) @ rest[child]
+        local_rot[child] = quat.from_matrix(m[:, :3, :3])
+        local_pos[child] = m[:, :3, 3]
     return local_rot, local_pos
 
 

@@ -22,23 +22,43 @@ def inv(q):
     return q * np.array([1.0, -1.0, -1.0, -1.0])
 
 
+def _components(*values):
+    """(..., len(values)) array of same-shaped component arrays; one allocation, no stack
+    (the database build calls these per bone and per clip: call overhead dominates)."""
+    out = np.empty(values[0].shape + (len(values),), dtype=values[0].dtype)
+    for k, v in enumerate(values):
+        out[..., k] = v
+    return out
+
+
 def mul(a, b):
     """Hamilton product a * b (apply b first, then a)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([
+    a, b = np.asarray(a), np.asarray(b)
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return _components(
         aw * bw - ax * bx - ay * by - az * bz,
         aw * bx + ax * bw + ay * bz - az * by,
         aw * by - ax * bz + ay * bw + az * bx,
         aw * bz + ax * by - ay * bx + az * bw,
-    ], axis=-1)
+    )
+
+
+def _cross(a, b):
+    """a x b over the last axis (3): np.cross's arithmetic (and type promotion) without its axis handling."""
+    dtype = np.promote_types(a.dtype, b.dtype)
+    a, b = a.astype(dtype, copy=False), b.astype(dtype, copy=False)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return _components(a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
 
 
 def mul_vec(q, v):
     """Rotate vectors v (..., 3) by unit quaternions q (..., 4)."""
+    q, v = np.asarray(q), np.asarray(v)
     qv = q[..., 1:]
-    t = 2.0 * np.cross(qv, v)
-    return v + q[..., :1] * t + np.cross(qv, t)
+    t = 2.0 * _cross(qv, v)
+    return v + q[..., :1] * t + _cross(qv, t)
 
 
 def abs(q):
