@@ -30,8 +30,9 @@ Exact methods, which return the same frame for every query:
 
 ``'auto'`` scans by brute force up to ``AUTO_BRUTE_MAX_ROWS`` candidate rows and uses the
 boxes above. The brute scan ranks rows with one BLAS matrix-vector product and re-costs
-exactly only the rows within rounding of the best; it is the simplest exact method and as
-fast as any on a few thousand rows (benchmarks/bench_search.py, bench_scale_database.py).
+exactly only the rows within rounding of the best; it is the simplest exact method and the
+fastest on the bundled database (about 7k candidate rows); the k-d boxes win from a few
+tens of thousands (benchmarks/bench_search.py, bench_scale_database.py).
 
 Ties: among rows of equal cost the lowest frame index is returned by every method. Every
 method computes a row's cost with ``squared_distance`` on the same float32 row (bit-identical
@@ -57,7 +58,7 @@ LARGE_BOX_FRAMES = 256     # rows per large box (a multiple of the small)
 SEED_LARGE_BOXES = 8        # large boxes with the lowest bounds, searched first for a good best
 FIRST_SCAN_BOXES = 8        # small boxes scanned for that first best; later batches grow 2x, 8x, ...
 LOOSE_EXTENT_STDS = 2.0     # large-box bounds skip dims whose boxes span more (they prune nothing)
-AUTO_BRUTE_MAX_ROWS = 50_000  # 'auto': brute up to here, boxes above (see the module docstring)
+AUTO_BRUTE_MAX_ROWS = 16_000  # 'auto': brute up to this many candidate rows, boxes above (module docstring)
 METHODS = ("auto", "brute", "boxes", "kdtree")
 BOX_ORDERS = ("kd", "time")
 

@@ -100,9 +100,9 @@ def test_kdtree_agrees_with_brute(db20k):
 def test_auto_picks_brute_for_small_and_boxes_for_large_databases(db20k):
     features, mask = db20k
     assert search.SearchIndex(features[:1000], mask[:1000]).method == "brute"
-    assert search.SearchIndex(features, mask).method == "brute"      # 20,000 frames
-    big = np.concatenate([features] * 3)
-    assert search.SearchIndex(big, np.concatenate([mask] * 3)).method == "boxes"
+    assert search.SearchIndex(features[:10_000], mask[:10_000]).method == "brute"
+    assert mask.sum() > search.AUTO_BRUTE_MAX_ROWS
+    assert search.SearchIndex(features, mask).method == "boxes"      # 20,000 frames
 
 
 @pytest.mark.parametrize("method", ["brute", "boxes", "kdtree"])
