@@ -241,6 +241,7 @@ class BakeJob:
             raise BakeError("No target: choose the armature to animate in Bake > Target")
         if request.path_object is None:
             raise BakeError("No path: draw one with Add Path, or choose a Grease Pencil or curve object in Path")
+        check_frame_range(request.frame_start, 0.0, request.scene_fps)    # before the start pose is read there
         self.db = database(request)
         # A rig with the capture's own skeleton is keyed directly; any other humanoid through
         # its bone map (bridge.retarget): matched on the capture skeleton, then transferred.
