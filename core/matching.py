@@ -52,6 +52,11 @@ class MatchSettings:
     gait_cost: float = defaults.GAIT_COST
     repetition_cost: float = defaults.REPETITION_COST
     repetition_window_s: float = defaults.REPETITION_WINDOW_S
+    # A frame played this many times in the repetition window is left out of the search
+    # (and is not continued) while the path asks for motion: where every alternative
+    # costs more than the repetition cost, a cycle of a few snippets would replay (the
+    # circle's turning clips), not only replay once.
+    max_plays_in_window: int = 2
     progress_window_m: float = 2.0
     exclude_s: float = 0.25               # never jump within this of the current frame
     demand_turn_rad: float = np.radians(30.0)  # path turn since the last search forcing a search
@@ -201,6 +206,20 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     repetition_frames = float(np.float32(settings.repetition_window_s * fps))
     repetition_cost = np.float32(settings.repetition_cost)
 
+    def replayed_ranges(frame):
+        """Row ranges ((start, stop), ...) played max_plays_in_window times in the window."""
+        if settings.repetition_cost <= 0.0 or settings.max_plays_in_window <= 0 or not rows:
+            return ()
+        recent = np.asarray(rows[max(0, int(np.floor(frame - repetition_frames)) + 1):])
+        played, counts = np.unique(recent, return_counts=True)
+        over = played[counts >= settings.max_plays_in_window]
+        if not len(over):
+            return ()
+        gaps = np.flatnonzero(np.diff(over) > 1)
+        starts = np.concatenate([over[:1], over[gaps + 1]])
+        stops = np.concatenate([over[gaps], over[-1:]]) + 1
+        return tuple(zip(starts.tolist(), stops.tolist()))
+
     def row_costs(frame, speed_m_s):
         cost = gait_costs[int(gait.desired_gait(speed_m_s))]
         if settings.repetition_cost > 0.0 and rows:
@@ -336,6 +355,8 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             exclude = ((max(clip_start, next_row - exclude_frames), next_row + exclude_frames + 1),)
             if frame <= ban_until:
                 exclude = exclude + banned
+            replayed = replayed_ranges(frame) if asks_motion else ()
+            exclude = exclude + replayed
             extra = row_costs(frame, speed_now)
             best, best_cost = index.nearest(query, exclude, extra)
             if best < 0 and len(exclude) > 1:     # the banned clips were all there is
@@ -345,6 +366,8 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             searches += 1
             current_cost = float(np.sum((norm[next_row] - query) ** 2)) + extra.at(next_row) \
                 if db.candidate[next_row] and not forced and not stalled else np.inf
+            if any(a <= next_row < b for a, b in replayed):
+                current_cost = np.inf             # continuing would play it a third time
             better = best >= 0 and best_cost < (1.0 - settings.transition_margin) * current_cost
             if better and np.isfinite(current_cost) and waited < wait_frames and \
                     gait.desired_gait(speed_now) == gait.WALK == db.gait[next_row] and \

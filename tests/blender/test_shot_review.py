@@ -83,6 +83,14 @@ def test_3_a_long_straight_walk_varies_its_strides(addon, world):
     assert shot_review.replays_in_a_row(db, rows, FPS) <= REPLAYS_IN_A_ROW
 
 
+def test_3_a_circle_does_not_cycle_through_a_few_turning_snippets(addon, world):
+    # The circle's turning clips are few: with the repetition cost alone it cycled through
+    # four snippets of one second for seconds (MatchSettings.max_plays_in_window).
+    target, db, source, _ = world
+    review, heads, rows = baked(addon, world, "circle_r4")
+    assert review["longest_repeat_s"] <= LONGEST_REPEAT_S, review
+
+
 # The zigzag walk is left out: it still plays running turns at a corner (issue 17 stays open;
 # the benchmark's shot review table shows the figure).
 @pytest.mark.parametrize("name", [n for n in WALKS if n != "zigzag"])

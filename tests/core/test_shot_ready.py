@@ -123,3 +123,34 @@ def test_the_gait_cost_keeps_the_gait_the_path_asks_for():
     assert gaits[best] in (gait.RUN, gait.STAND)
     best, _ = index.nearest(query, ((20, 25),), matching.MatchSettings().gait_cost * gait.mismatch(gait.WALK, gaits))
     assert gaits[best] == gait.WALK
+
+
+def third_plays(sim, window_frames):
+    """(F,) True where the frame's row was played twice already in the window before it."""
+    rows = sim.rows
+    return np.array([np.count_nonzero(rows[max(0, t - window_frames + 1):t] == rows[t]) >= 2
+                     for t in range(len(rows))])
+
+
+def test_no_frame_is_played_a_third_time_within_the_repetition_window():
+    from test_matching import straight_path, walking_clip
+    from test_skeleton_fk_features import leg_rig
+    from core import database
+    rig = leg_rig()
+    clips = [walking_clip(rig, f"walk_{k}", speed, turn) for k, (speed, turn) in
+             enumerate([(1.3, 0.0), (1.3, 0.5), (1.3, -0.5), (1.0, 0.0)])]
+    db = database.build(clips, 30.0, mirror=True)
+    index = search.SearchIndex(db.normalised_features, db.candidate)
+    p = straight_path(20.0)
+    window = int(matching.MatchSettings().repetition_window_s * 30.0)
+    longest = {}
+    for plays in (0, 2):
+        settings = matching.MatchSettings(max_duration_s=30.0, max_plays_in_window=plays)
+        sim = matching.simulate(db, index, p, np.zeros(2), 0.0, settings=settings)
+        assert not sim.capped
+        third = third_plays(sim, window)
+        longest[plays] = int(max((b - a for a, b in ik.contact_runs(third)), default=0))
+    # Without the rule the walk cycles through a few snippets; with it a row played twice
+    # in the window is left out of the next search (at most until then: a search interval).
+    search_frames = int(round(matching.MatchSettings().search_interval_s * 30.0))
+    assert longest[2] <= search_frames < longest[0], longest
