@@ -177,9 +177,14 @@ def register():
     bpy.types.Armature.motion_matching_bone_map = PointerProperty(type=MOTION_MATCHING_BoneMap)
     bpy.types.Object.motion_matching_marks = CollectionProperty(type=MOTION_MATCHING_Mark)
     bpy.types.Object.motion_matching_marks_index = IntProperty(name="Active Mark", default=0, min=0)
+    bpy.types.Object.motion_matching_clip_tags = StringProperty(
+        name="Tags", default="",
+        description="Gait tags of this clip, comma-separated (walk, run, backward, sidestep, turn, stand or "
+        "your own); empty: from its name and measured speed. Part of the database: build it again")
 
 
 def unregister():
+    del bpy.types.Object.motion_matching_clip_tags
     del bpy.types.Object.motion_matching_marks_index
     del bpy.types.Object.motion_matching_marks
     del bpy.types.Armature.motion_matching_bone_map

@@ -4,7 +4,7 @@ F-curves suffice (numpy forward kinematics in core.fk)."""
 import numpy as np
 import bpy
 
-from ..core import fk, quat
+from ..core import fk, gait, quat
 from ..core.database import ClipData
 from ..core.errors import MotionMatchingError
 from ..core.skeleton import Skeleton
@@ -116,7 +116,13 @@ def read_clip(ob, scene, frame_range=None):
         rotations, location = _read_fcurves(ob, bag, skeleton, frames)
     return ClipData(name=ob.name, fps=source_fps(ob, scene), skeleton=skeleton, rotations=rotations,
                     root_location=location, matrix_world=np.array(ob.matrix_world, dtype=np.float64),
-                    first_frame=int(frames[0]))
+                    first_frame=int(frames[0]), tags=clip_tags_of(ob))
+
+
+def clip_tags_of(ob):
+    """The gait tags the user gave clip armature `ob` (ob.motion_matching_clip_tags,
+    comma-separated); () for the automatic ones (core.gait.clip_tags)."""
+    return gait.parse_tags(getattr(ob, "motion_matching_clip_tags", "") or "")
 
 
 def _read_fcurves(ob, bag, skeleton, frames):

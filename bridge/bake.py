@@ -117,22 +117,29 @@ def path_as_baked(path_object, request, db=None, network=None):
                      None if db is None else gait_tags(db))
     return core_marks.scheduled_path(path, request.marks, request.frame_start, request.scene_fps,
                                      limits or DEFAULT_SPEED_LIMITS_M_S,
-                                     None if db is None else gait_speeds(db))
+                                     None if db is None else gait_speeds(db, [m.gait for m in request.marks]))
 
 
 def gait_tags(db):
-    """The gait tags the database's clips have (lower case)."""
-    return {gait.NAMES[g] for g in np.unique(db.gait)}
+    """The gait tags the database's clips have (core.gait.clip_tags, or the user's)."""
+    return {tag for text in db.clip_tags for tag in gait.parse_tags(text)}
 
 
-def gait_speeds(db):
-    """gait mark ('WALK', 'RUN') -> the database's typical travel speed (m/s) of that gait:
-    the median root speed of its candidate frames at a speed that asks for it
-    (core.gait.desired_gait; a run's start and stop frames are not its pace)."""
+def gait_speeds(db, gaits=()):
+    """mark gait -> the database's typical travel speed (m/s) there: for 'WALK' and 'RUN'
+    the median root speed of the candidate frames of that gait label at a speed that asks
+    for it (core.gait.desired_gait: a run's start and stop frames are not its pace); for
+    any other gait in `gaits` the median of the moving candidate frames of the clips with
+    its tag."""
     speed = np.linalg.norm(db.root_velocity, axis=1)
     typical = {}
     for mark, label in (('WALK', gait.WALK), ('RUN', gait.RUN)):
         frames = db.candidate & (db.gait == label) & (gait.desired_gait(speed) == label)
+        if np.any(frames):
+            typical[mark] = float(np.median(speed[frames]))
+    for mark in set(gaits) - {'AUTO', 'WALK', 'RUN'}:
+        frames = db.candidate & gait.rows_with_tag(db.clip_tags, db.clip_index, core_marks.gait_tag(mark)) & \
+            (speed >= gait.STAND_BELOW_M_S)
         if np.any(frames):
             typical[mark] = float(np.median(speed[frames]))
     return typical
@@ -292,11 +299,16 @@ class BakeJob:
         settings = replace(self.request.match, max_duration_s=self.max_duration_s)
         if core_marks.follows_clock(self.request.marks):      # timing marks, holds: on schedule
             settings = replace(settings, follow_clock=True)
-        if self.request.marks:                                # facings at the holds and the end
-            settings = replace(settings, end_facing_rad=core_marks.end_facing_rad(self.path, self.request.marks))
+        if self.request.marks:           # facings at the holds and the end; gaits by their clips' tags
+            to_match = self.match_path.length / self.path.length        # metres on the path matched
+            segments = tuple((lo * to_match, hi * to_match, g) for lo, hi, g in
+                             core_marks.gait_segments(self.request.marks, self.path.length))
+            settings = replace(settings, end_facing_rad=core_marks.end_facing_rad(self.path, self.request.marks),
+                               tag_segments=tuple((lo, hi, core_marks.gait_tag(g)) for lo, hi, g in segments))
             windows = core_marks.hold_facings(self.match_path, self.request.marks)
-            if windows:
-                facing = core_marks.HoldFacing(facing or matching.FacingModel(), windows)
+            turns = core_marks.facing_turns(segments)
+            if windows or turns:
+                facing = core_marks.MarkFacing(facing or matching.FacingModel(), windows, turns)
         steps = matching.simulation_steps(self.db, search_index(self.db), self.match_path, position, heading, pose,
                                           settings, facing, record=self.request.record)
         while True:

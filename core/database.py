@@ -18,7 +18,7 @@ from .errors import MotionMatchingError
 from .sampling import resample_channels
 from .skeleton import ROLES, Skeleton, check_same_skeleton, find_roles, mirror_indices
 
-FORMAT_VERSION = 8
+FORMAT_VERSION = 9
 MIN_CLIP_DURATION_S = 1.0
 # Foot contact labels: the toe joint within this height of the clip's floor and slower than this.
 CONTACT_HEIGHT_M = 0.06    # toe joint height above the clip's floor
@@ -56,6 +56,7 @@ class ClipData:
     root_location: np.ndarray   # (F, 3) pose-bone location of the root bone
     matrix_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     first_frame: int = 1        # the action's frame of row 0 (for messages)
+    tags: tuple = ()            # the user's gait tags for this clip (core.gait.TAGS or own); () automatic
 
     @property
     def duration_s(self):
@@ -91,6 +92,7 @@ class Database:
     clip_mirrored: np.ndarray   # (C,) bool
     clip_source_fps: np.ndarray  # (C,)
     key: str = ""
+    clip_tags: list = field(default_factory=list)   # (C,) comma-joined gait tags per clip (core.gait.clip_tags)
 
     @property
     def frame_count(self):
@@ -381,7 +383,7 @@ def _on_reference(clip, first):
     rotations, location = retarget.to_reference_skeleton(clip.skeleton, clip.matrix_world, clip.rotations,
                                                          clip.root_location, first.skeleton, first.matrix_world)
     return ClipData(clip.name, clip.fps, first.skeleton, rotations, location, np.array(first.matrix_world),
-                    clip.first_frame)
+                    clip.first_frame, clip.tags)
 
 
 def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progress=None):
@@ -409,7 +411,7 @@ def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progr
     except ValueError as e:
         raise DatabaseError(f"Clip '{clips[0].name}': {e}") from e
 
-    parts, names, mirrored, source_fps = [], [], [], []
+    parts, names, mirrored, source_fps, tags = [], [], [], [], []
     reflections = None
     for n, clip in enumerate(clips):
         local_rest = fk.rest_locals(clip.skeleton)
@@ -426,6 +428,8 @@ def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progr
             names.append(name)
             mirrored.append(is_mirror)
             source_fps.append(clip.fps)
+            tags.append(",".join(clip.tags or gait.clip_tags(clip.name, parts[-1]["root_velocity"],
+                                                             parts[-1]["root_angular_velocity"], fps)))
         if progress:
             progress((n + 1) / len(clips))
 
@@ -439,7 +443,7 @@ def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progr
         rest=reference.rest.copy(), roles=roles, feature_mean=mean, feature_scale=scale,
         clip_index=clip_index, frame_index=frame_index, clip_names=names,
         clip_starts=np.concatenate([[0], np.cumsum(lengths)]), clip_mirrored=np.array(mirrored),
-        clip_source_fps=np.array(source_fps, dtype=np.float64), **rows)
+        clip_source_fps=np.array(source_fps, dtype=np.float64), clip_tags=tags, **rows)
 
 
 # ---------------------------------------------------------------------------------------
@@ -453,6 +457,7 @@ def content_key(clips, fps, mirror, weights=None, role_overrides=None):
     h.update(repr(sorted((role_overrides or {}).items())).encode())
     for clip in clips:
         h.update(clip.name.encode() + b"\0" + repr(float(clip.fps)).encode())
+        h.update(b"tags:" + ",".join(clip.tags).encode())
         h.update("\0".join(clip.skeleton.names).encode())
         for a in (clip.skeleton.parents, clip.skeleton.rest, clip.rotations, clip.root_location, clip.matrix_world):
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
@@ -460,7 +465,7 @@ def content_key(clips, fps, mirror, weights=None, role_overrides=None):
 
 
 _SCALARS = ("fps",)
-_LISTS = ("bone_names", "clip_names")
+_LISTS = ("bone_names", "clip_names", "clip_tags")
 
 
 def save(db, path):
@@ -469,6 +474,7 @@ def save(db, path):
     arrays["fps"] = np.array(db.fps)
     arrays["bone_names"] = np.array(db.bone_names, dtype=str)
     arrays["clip_names"] = np.array(db.clip_names, dtype=str)
+    arrays["clip_tags"] = np.array(db.clip_tags, dtype=str)
     arrays["role_names"] = np.array(list(db.roles), dtype=str)
     arrays["role_bones"] = np.array(list(db.roles.values()), dtype=np.int64)
     arrays["key"] = np.array(db.key)
@@ -555,6 +561,8 @@ def _check_consistent(db):
         raise CacheError("its clip and frame indices do not match the clip table")
     if not np.all(np.isin(db.gait, (gait.STAND, gait.WALK, gait.RUN))):
         raise CacheError("a gait label is out of range")
+    if len(db.clip_tags) != clips:
+        raise CacheError(f"it holds gait tags for {len(db.clip_tags)} of its {clips} clips")
 
 
 def cache_path(directory, key):

@@ -64,3 +64,50 @@ def mismatch_ahead(desired, gaits, clip_index, frames):
         same = clip_index[k:] == clip_index[:-k]
         out[:-k] = np.maximum(out[:-k], np.where(same, m[k:], 0.0))
     return out
+
+
+# --- clip tags (directing: a gait mark asks for clips with its tag) -----------------------
+TAGS = ("stand", "walk", "run", "backward", "sidestep", "turn")
+NAME_WORDS = {"stand": ("stand", "idle"), "walk": ("walk",), "run": ("run", "jog"),
+              "backward": ("backward",), "sidestep": ("sidestep", "strafe"),
+              "turn": ("turn", "pivot", "changedirection")}
+MOVING_SHARE_STAND = 0.5        # a clip moving less than this share of its frames is tagged stand
+DIRECTION_SHARE = 0.5           # this share of its moving frames backward (sideways): tagged backward (sidestep)
+TURN_ABOVE_RAD_S = 0.6          # heading rate (1 s average) a clip reaches somewhere: tagged turn
+
+
+def clip_tags(clip_name, velocity_local_m_s, turn_rate_rad_s, fps):
+    """Tags (a tuple in TAGS order) of one clip from its name's words and its measured
+    root motion: velocity_local_m_s (F, 2) root-local (x forward, y left), turn_rate_rad_s
+    (F,). A clip whose name says neither walk nor run is tagged by its speed."""
+    name = "".join(c for c in clip_name.lower() if c.isalnum())
+    tags = {tag for tag, words in NAME_WORDS.items() if any(w in name for w in words)}
+    velocity = np.asarray(velocity_local_m_s, np.float64)
+    speed = smoothed(np.linalg.norm(velocity, axis=1), SPEED_WINDOW_S * fps)
+    moving = speed >= STAND_BELOW_M_S
+    if moving.mean() < MOVING_SHARE_STAND:
+        tags.add("stand")
+    if moving.any():
+        forward, left = velocity[moving, 0], velocity[moving, 1]
+        if np.mean((forward < 0) & (np.abs(forward) > np.abs(left))) > DIRECTION_SHARE:
+            tags.add("backward")
+        if np.mean(np.abs(left) > np.abs(forward)) > DIRECTION_SHARE:
+            tags.add("sidestep")
+        if not tags & {"walk", "run"}:
+            tags.add("run" if np.median(speed[moving]) > RUN_ABOVE_M_S else "walk")
+    if np.max(np.abs(smoothed(turn_rate_rad_s, SPEED_WINDOW_S * fps)), initial=0.0) > TURN_ABOVE_RAD_S:
+        tags.add("turn")
+    return tuple(t for t in TAGS if t in tags)
+
+
+def parse_tags(text):
+    """Tags from a comma- or space-separated string (lower case, no duplicates, in order)."""
+    words = [w.strip().lower() for w in text.replace(",", " ").split()]
+    return tuple(dict.fromkeys(w for w in words if w))
+
+
+def rows_with_tag(clip_tags_text, clip_index, tag):
+    """(N,) bool: the database rows whose clip has `tag` (clip_tags_text: one comma-joined
+    string per clip, Database.clip_tags)."""
+    has = np.array([tag in parse_tags(text) for text in clip_tags_text], dtype=bool)
+    return has[np.asarray(clip_index)] if len(has) else np.zeros(len(clip_index), bool)

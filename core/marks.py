@@ -117,7 +117,7 @@ def check(marks, path_length_m, frame_start, scene_fps, character_name=None, tag
             if character_name is not None and m.facing_target == character_name:
                 raise MarkError(f"Mark {m.number} faces the character itself ('{character_name}'): pick another "
                                 f"object to face")
-        if tags is not None and m.gait not in GAITS and m.gait.lower() not in tags:
+        if tags is not None and m.gait != 'AUTO' and m.gait.lower() not in tags:
             shown = ", ".join(sorted(tags)) or "none"
             raise MarkError(f"Mark {m.number} asks for gait '{m.gait}', which no clip has (the clips' tags: "
                             f"{shown}): pick one of those or tag a clip in the Database panel")
@@ -309,13 +309,14 @@ def hold_facings(path, marks):
     return out
 
 
-class HoldFacing:
+class MarkFacing:
     """A facing model (core.matching.FacingModel) around another: during a hold with a
-    facing (hold_facings, seconds on the schedule's clock) the future faces that way; the
-    rest is the inner model's."""
+    facing (hold_facings, seconds on the schedule's clock) the future faces that way; on a
+    backward or sidestep segment (facing_turns, metres along the path) it faces turned
+    from the travel; elsewhere it is the inner model's."""
 
-    def __init__(self, inner, windows):
-        self.inner, self.windows, self.clock_s = inner, list(windows), 0.0
+    def __init__(self, inner, windows=(), turns=()):
+        self.inner, self.windows, self.turns, self.clock_s = inner, list(windows), list(turns), 0.0
 
     def reset(self, position, heading):
         self.clock_s = 0.0
@@ -327,6 +328,10 @@ class HoldFacing:
 
     def directions(self, future, position, heading):
         directions = np.array(self.inner.directions(future, position, heading), dtype=np.float64)
+        path_s = np.asarray(future.path_s, dtype=np.float64)
+        for lo_m, hi_m, angle in self.turns:
+            inside = (path_s >= lo_m) & (path_s < hi_m)
+            directions[inside] = rotated(directions[inside], angle)
         t = self.clock_s + np.asarray(future.times_s, dtype=np.float64)
         for arrive_s, leave_s, angle in self.windows:
             inside = (t >= arrive_s) & (t <= leave_s)
@@ -335,3 +340,33 @@ class HoldFacing:
 
     def details(self, future):
         return self.inner.details(future)
+
+
+# --- gaits by tags --------------------------------------------------------------------------
+GAIT_FACING_RAD = {'BACKWARD': np.pi, 'SIDESTEP': -0.5 * np.pi}   # facing relative to the travel
+
+
+def gait_tag(gait):
+    """The clip tag (core.gait.TAGS or a user's) a mark's gait asks for, or None for 'AUTO'."""
+    return None if gait == 'AUTO' else gait.lower()
+
+
+def gait_segments(marks, length_m):
+    """((from_m, to_m, gait), ...) along the path: each mark with a gait other than 'AUTO'
+    from its distance to the next such mark (or the end)."""
+    marked = [m for m in along_path(marks) if m.gait != 'AUTO']
+    ends = [m.distance_m for m in marked[1:]] + [length_m]
+    return tuple((float(m.distance_m), float(end), m.gait) for m, end in zip(marked, ends))
+
+
+def facing_turns(segments):
+    """((from_m, to_m, radians), ...): the facing relative to the travel direction the
+    segments' gaits ask for (backward: half a turn; sidestep: a quarter, travelling left)."""
+    return tuple((lo, hi, GAIT_FACING_RAD[g]) for lo, hi, g in segments if g in GAIT_FACING_RAD)
+
+
+def rotated(directions, angle_rad):
+    """Unit ground directions (K, 2) turned by angle_rad (scalar or (K,)) counter-clockwise."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    x, y = directions[..., 0], directions[..., 1]
+    return np.stack([c * x - s * y, s * x + c * y], axis=-1)

@@ -88,6 +88,11 @@ class MatchSettings:
     # end_facing_rad: the world facing the end pose turns to (the last mark's), None: the
     # heading it arrives with.
     end_facing_rad: Optional[float] = None
+    # tag_segments: ((from_m, to_m, tag), ...) along the path where a gait mark asks for
+    # clips with that tag (core.marks.gait_segments); a frame of a clip without it costs
+    # tag_cost more there (a bias, so that the gait changes through natural transitions).
+    tag_segments: tuple = ()
+    tag_cost: float = 4.0
 
 
 @dataclass
@@ -203,6 +208,19 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     gait_costs = {g: index.row_cost(settings.gait_cost * gait.mismatch_ahead(g, db.gait, db.clip_index,
                                                                              search_frames))
                   for g in (gait.STAND, gait.WALK, gait.RUN)}
+    untagged = {tag: settings.tag_cost * ~gait.rows_with_tag(db.clip_tags, db.clip_index, tag)
+                for _, _, tag in settings.tag_segments}
+    tagged_costs = {}                       # (gait, tag) -> RowCost, made when first asked for
+
+    def gait_row_cost(g, s_now):
+        tag = next((t for lo, hi, t in settings.tag_segments if lo <= s_now < hi), None)
+        if tag is None:
+            return gait_costs[g]
+        if (g, tag) not in tagged_costs:
+            tagged_costs[g, tag] = index.row_cost(settings.gait_cost * gait.mismatch_ahead(
+                g, db.gait, db.clip_index, search_frames) + untagged[tag])
+        return tagged_costs[g, tag]
+
     repetition_frames = float(np.float32(settings.repetition_window_s * fps))
     repetition_cost = np.float32(settings.repetition_cost)
 
@@ -221,7 +239,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         return tuple(zip(starts.tolist(), stops.tolist()))
 
     def row_costs(frame, speed_m_s):
-        cost = gait_costs[int(gait.desired_gait(speed_m_s))]
+        cost = gait_row_cost(int(gait.desired_gait(speed_m_s)), demand_s())
         if settings.repetition_cost > 0.0 and rows:
             # rows[k] played at frame k: the ones within the window (frame - k < window)
             cost = cost.plus(rows[max(0, int(np.floor(frame - repetition_frames)) + 1):], repetition_cost)

@@ -66,6 +66,14 @@ def clip_rows(scene, limit=CLIP_ROWS_SHOWN):
     return rows, max(0, len(armatures) - limit)
 
 
+def built_clip_tags(scene):
+    """clip name -> its gait tags in the built database ("walk, turn"), {} when none is in memory."""
+    db = store.get(scene.motion_matching.database_key) if scene.motion_matching.database_key else None
+    if db is None or len(db.clip_tags) != len(db.clip_names):
+        return {}
+    return {name: text.replace(",", ", ") for name, text in zip(db.clip_names, db.clip_tags)}
+
+
 def database_state(scene):
     """(text, icon) of the motion database."""
     settings = scene.motion_matching
@@ -218,10 +226,16 @@ class MOTION_MATCHING_PT_database(_SubPanel, bpy.types.Panel):
         col = box.column(align=True)
         if not rows:
             col.label(text="No clips: import BVH motion capture", icon='INFO')
+        tags = built_clip_tags(scene)
         for name, text in rows:
             split = col.split(factor=0.6)
             split.label(text=name, icon='ARMATURE_DATA')
             split.label(text=text)
+            ob = bpy.data.objects.get(name)
+            if ob is not None and hasattr(ob, "motion_matching_clip_tags"):
+                split = col.split(factor=0.6)
+                split.prop(ob, "motion_matching_clip_tags", text="Tags")
+                split.label(text=tags.get(name, ""))
         if more:
             col.label(text=f"... and {more} more")
         row = layout.row(align=True)

@@ -175,3 +175,52 @@ def result_marks(addon):
 
 def wrap(angle):
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def circular_mean_deg(angles):
+    return float(np.degrees(np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles)))))
+
+
+@pytest.mark.parametrize("gait, facing_deg", [('BACKWARD', 180.0), ('SIDESTEP', -90.0)])
+def test_backward_and_sidestep_segments_play_those_clips_facing_away_from_the_travel(addon, world, gait, facing_deg):
+    target, db, (action, slot) = world
+    ob = straight_path(addon, target, 12.0)
+    _, heading = harness.character_start(addon, target)
+    add_marks(ob, [(4.0, dict(gait=gait))])
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    baked = target.animation_data.action
+    result = addon.bridge.bake.result_for(baked.name)
+    facing = read_back_heading(target, db, baked)
+    target.animation_data.action, target.animation_data.action_slot = action, slot
+    sim = result.simulation
+    inside = (sim.path_s > 6.0) & (sim.path_s < 10.0)          # at the database rate
+    frames = np.flatnonzero(inside)
+    scene_frames = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
+    relative = wrap(facing[scene_frames] - heading)
+    assert abs(wrap(np.radians(circular_mean_deg(relative) - facing_deg))) <= np.radians(FACING_DEG), \
+        circular_mean_deg(relative)
+    tag = gait.lower()
+    played = np.mean([tag in db.clip_tags[c] for c in db.clip_index[sim.rows[inside]]])
+    assert played >= 0.8, played
+
+
+def test_clip_tags_are_automatic_editable_from_python_and_part_of_the_database_key(addon, world):
+    target, db, _ = world
+    tags = dict(zip(db.clip_names, db.clip_tags))
+    assert "backward" in tags["Male2_B5_WalkBackwards"] and "sidestep" in tags["Male2_B22_SideStepLeft"]
+    assert tags["Male2_A1_Stand"] == "stand" and "run" in tags["Male2_C3_Run"]
+    clip = bpy.data.objects["Male2_B3_Walk"]
+    settings = bpy.context.scene.motion_matching
+    key = settings.database_key
+    clip.motion_matching_clip_tags = "walk, sneak"
+    bpy.ops.object.select_all(action='DESELECT')          # build from the whole database collection
+    try:
+        assert bpy.ops.motion_matching.build_database() == {'FINISHED'}
+        assert settings.database_key != key
+        rebuilt = harness.database(addon)
+        assert rebuilt.clip_tags[rebuilt.clip_names.index("Male2_B3_Walk")] == "walk,sneak"
+        assert "sneak" in addon.bridge.bake.gait_tags(rebuilt)
+    finally:
+        clip.motion_matching_clip_tags = ""
+        bpy.ops.motion_matching.build_database()
+    assert settings.database_key == key

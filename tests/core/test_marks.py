@@ -74,3 +74,32 @@ def test_a_timing_the_clips_cannot_meet_says_the_speed_it_needs():
 def test_bad_marks_are_refused_with_a_clear_message(marks, words):
     with pytest.raises(M.MarkError, match=words):
         M.check(marks, 12.0, 1, FPS, character_name="Hero", tags={"walk", "run", "stand"})
+
+
+# --- gaits by tags -------------------------------------------------------------------------
+
+def test_clip_tags_come_from_the_name_and_the_measured_motion():
+    from core import gait
+    fps = 30
+    still = np.zeros((90, 2))
+    forward = np.tile([1.3, 0.0], (90, 1))
+    back = np.tile([-1.2, 0.05], (90, 1))
+    left = np.tile([0.05, 0.8], (90, 1))
+    none = np.zeros(90)
+    assert gait.clip_tags("Male2_B3_Walk", forward, none, fps) == ("walk",)
+    assert gait.clip_tags("Idle_01", still, none, fps) == ("stand",)
+    assert gait.clip_tags("take_007", back, none, fps) == ("walk", "backward")
+    assert gait.clip_tags("take_008", left, none, fps) == ("walk", "sidestep")
+    assert gait.clip_tags("take_009", np.tile([3.5, 0.0], (90, 1)), none, fps) == ("run",)
+    assert gait.clip_tags("Jog_Turn", forward, np.full(90, 1.2), fps) == ("run", "turn")
+    assert gait.parse_tags("Walk, run  crouch,walk") == ("walk", "run", "crouch")
+
+
+def test_gait_segments_run_from_a_gait_mark_to_the_next_and_turn_the_facing():
+    marks = (mark(1, 2.0, gait='BACKWARD'), mark(2, 5.0), mark(3, 8.0, gait='SIDESTEP'))
+    segments = M.gait_segments(marks, 12.0)
+    assert segments == ((2.0, 8.0, 'BACKWARD'), (8.0, 12.0, 'SIDESTEP'))
+    assert M.facing_turns(segments) == ((2.0, 8.0, np.pi), (8.0, 12.0, -0.5 * np.pi))
+    assert M.gait_tag('SIDESTEP') == 'sidestep' and M.gait_tag('AUTO') is None
+    turned = M.rotated(np.array([[1.0, 0.0]]), -0.5 * np.pi)
+    assert np.allclose(turned, [[0.0, -1.0]])
