@@ -125,22 +125,23 @@ def _one_frame_copy(path, header, folder):
 
 
 def _bone_eulers(angles_rad, file_order, rest, mode):
-    """Blender Eulers (F, 3) (x, y, z) in pose-bone rotation `mode` of the BVH rotations
-    `angles_rad` (F, 3) (x, y, z; applied in the reverse of the file's channel order
-    `file_order`, as Blender's importer reads them) about the bone's rest axes `rest`
-    (3, 3), each axis unwrapped over the frames (Blender keeps successive keys compatible)."""
-    q_rest = quat.from_matrix(rest)
+    """Blender Eulers (..., F, 3) (x, y, z) in pose-bone rotation `mode` of the BVH rotations
+    `angles_rad` (..., F, 3) (x, y, z; applied in the reverse of the file's channel order
+    `file_order`, as Blender's importer reads them) about the bones' rest axes `rest`
+    (..., 3, 3), each axis unwrapped over the frames (Blender keeps successive keys
+    compatible). Bones of one order and mode go in one call (the call overhead dominates)."""
+    q_rest = quat.from_matrix(rest)[..., None, :]
     q = quat.mul(quat.mul(quat.inv(q_rest), quat.from_euler(angles_rad, file_order[::-1])), q_rest)
-    return np.unwrap(quat.to_euler(q, mode), axis=0)
+    return np.unwrap(quat.to_euler(q, mode), axis=-2)
 
 
-def _set_keys(curve, times, values):
+def _set_keys(curve, co):
+    """Key `curve` at co (F, 2) float32 (frame, value), linear, as Blender's importer does."""
     points = curve.keyframe_points
-    if len(points) < len(times):
-        points.add(len(times) - len(points))
-    points.foreach_set("co", np.stack([times, values], axis=1).astype(np.float32).ravel())
-    points.foreach_set("interpolation", np.full(len(times), LINEAR, dtype=np.int32))
-    curve.update()
+    if len(points) < len(co):
+        points.add(len(co) - len(points))
+    points.foreach_set("co", co.ravel())
+    points.foreach_set("interpolation", np.full(len(co), LINEAR, dtype=np.int32))
 
 
 def _write_keys(ob, header, factor):
@@ -153,9 +154,10 @@ def _write_keys(ob, header, factor):
     if bag is None:
         return False
     curves = {(fc.data_path, fc.array_index): fc for fc in bag.fcurves}
-    times = np.arange(1, header.frame_count + 1, dtype=np.float64)
+    frames = header.frame_count
     column = 0
-    plan = []
+    plan = []              # (data path, values (F, 3))
+    rotations = {}         # (file order, mode) -> [(data path, angles (F, 3), rest (3, 3))]
     for j, name in enumerate(header.joint_names):
         channels = header.channels[j]
         index = {c: column + k for k, c in enumerate(channels)}
@@ -167,18 +169,23 @@ def _write_keys(ob, header, factor):
         rest = AXIS_CONVERSION.T @ np.array(ob.data.bones[name].matrix_local)[:3, :3]   # before the axis turn
         if any(c.endswith("position") for c in channels):
             loc = np.stack([header.motion[:, index[a + "position"]] if a + "position" in index
-                            else np.zeros(header.frame_count) for a in "xyz"], axis=1) * factor
-            values = (loc - factor * header.offsets[j]) @ rest        # rest^-1 = rest^T, row vectors
-            plan += [(curves.get((f"{base}.location", k)), values[:, k]) for k in range(3)]
+                            else np.zeros(frames) for a in "xyz"], axis=1) * factor
+            plan.append((f"{base}.location", (loc - factor * header.offsets[j]) @ rest))  # rest^-1 = rest^T
         if any(c.endswith("rotation") for c in channels):
             order = "".join(c[0].upper() for c in channels if c.endswith("rotation"))
-            angles = np.radians(np.stack([header.motion[:, index[a + "rotation"]] for a in "xyz"], axis=1))
-            values = _bone_eulers(angles, order, rest, pose_bone.rotation_mode)
-            plan += [(curves.get((f"{base}.rotation_euler", k)), values[:, k]) for k in range(3)]
-    if any(curve is None for curve, _ in plan):
+            angles = np.radians(header.motion[:, [index[a + "rotation"] for a in "xyz"]])
+            rotations.setdefault((order, pose_bone.rotation_mode), []).append((f"{base}.rotation_euler", angles, rest))
+    for (order, mode), group in rotations.items():
+        eulers = _bone_eulers(np.stack([g[1] for g in group]), order, np.stack([g[2] for g in group]), mode)
+        plan += [(data_path, values) for (data_path, _, _), values in zip(group, eulers)]
+    targets = [(curves.get((data_path, k)), values[:, k]) for data_path, values in plan for k in range(3)]
+    if any(curve is None for curve, _ in targets):
         return False
-    for curve, values in plan:
-        _set_keys(curve, times, values)
+    co = np.empty((frames, 2), dtype=np.float32)
+    co[:, 0] = np.arange(1, frames + 1)
+    for curve, values in targets:
+        co[:, 1] = values
+        _set_keys(curve, co)
     return True
 
 

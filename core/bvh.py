@@ -5,6 +5,7 @@ read this file, and is its motion sane?" with a clear message naming the line or
 and "what length unit does its skeleton use?". The limits are core.database's block.
 """
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,6 +24,9 @@ UNITS_M = {
     "CMU units": 0.056444,  # (1/0.45) inch, the CMU database's unit
 }
 ADULT_HIP_HEIGHT_M = 0.95
+# A file larger than this is refused unread: the most motion values the import's memory
+# limit allows (core.database.IMPORT_BYTES_PER_VALUE) at 32 characters each.
+MAX_FILE_BYTES = database.MEMORY_LIMIT_BYTES // database.IMPORT_BYTES_PER_VALUE * 32
 
 
 class BVHError(MotionMatchingError):
@@ -174,6 +178,57 @@ def _frames_header(path, lines, k):
         raise BVHError(f"'{path}' is truncated: 'Frames: N' and 'Frame Time: T' must follow MOTION") from e
 
 
+def _header_lines(raw_lines):
+    """Tokenised non-empty lines (line number, tokens) up to the two after MOTION, and the
+    index into `raw_lines` where the motion rows begin (len(raw_lines) without MOTION)."""
+    lines, after_motion = [], None
+    for i, line in enumerate(raw_lines):
+        tokens = line.split()
+        if not tokens:
+            continue
+        lines.append((i + 1, tokens))
+        if after_motion is not None:
+            after_motion += 1
+            if after_motion == 2:
+                return lines, i + 1
+        elif tokens[0].upper() == "MOTION":
+            after_motion = 0
+    return lines, len(raw_lines)
+
+
+_WHITESPACE = np.zeros(256, dtype=bool)
+_WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
+
+
+def _values_per_line(body):
+    """Number of whitespace-separated values on each line of `body` (str), vectorised."""
+    data = np.frombuffer(body.encode("utf-8", errors="replace"), dtype=np.uint8)
+    newline = data == 10
+    space = _WHITESPACE[data]
+    start = ~space
+    start[1:] &= space[:-1]
+    line_of = np.cumsum(newline)
+    return np.bincount(line_of[start], minlength=int(newline.sum()) + 1)
+
+
+def _parse_numbers(text, count):
+    """The `count` numbers of `text` (whitespace-separated) as float64 (NumPy's parser, else
+    Python's float for what it does not read), or None if one is not a number."""
+    import warnings
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            values = np.fromstring(text, dtype=np.float64, sep=" ")
+        if values.size == count:
+            return values
+    except (ValueError, DeprecationWarning):
+        pass
+    try:
+        return np.array(text.split(), dtype=np.float64)
+    except ValueError:
+        return None
+
+
 def read_header(path, fps=None):
     """Parse and check a whole BVH file, motion included; raises BVHError naming what is
     wrong (and the line), so that Blender's importer never meets a file it cannot read.
@@ -181,12 +236,20 @@ def read_header(path, fps=None):
     Checks the structure Blender's importer expects (each ROOT/JOINT/End Site followed by
     '{', OFFSET and, for joints, CHANNELS), finite OFFSETs, known channel names, that
     `Frames:` is at least 1 and equals the number of motion rows, that every row holds the
-    channel count of finite numbers, and that the frame time is within the limits
-    (core.database.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S). fps: the frame rate the user sets
-    for the clip instead of its Frame Time (then the header's `frame_time_s` is 1 / fps).
+    channel count of finite numbers, that the frame time is within the limits
+    (core.database.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S) and, before the rows are read,
+    that they fit in the import's memory limit. fps: the frame rate the user sets for the
+    clip instead of its Frame Time (then the header's `frame_time_s` is 1 / fps).
     """
-    text = _decode(path)
-    lines = [(n, ln.split()) for n, ln in enumerate(text.splitlines(), 1) if ln.strip()]
+    try:
+        size = os.path.getsize(path)
+    except OSError as e:
+        raise BVHError(f"Cannot read '{path}': {e.strerror}") from e
+    if size > MAX_FILE_BYTES:
+        raise BVHError(f"'{path}' is {size / 1e6:,.0f} MB, more than a clip that fits the "
+                       f"{database.MEMORY_LIMIT_BYTES / 1e9:g} GB import limit can hold: split it")
+    raw_lines = _decode(path).splitlines()
+    lines, body_start = _header_lines(raw_lines)
     if not lines or lines[0][1][0].upper() != "HIERARCHY":
         raise BVHError(f"'{path}' is not a BVH file: it must start with HIERARCHY")
     names, parents, offsets, end_sites, end_parents, channels, k = _hierarchy(path, lines)
@@ -199,25 +262,41 @@ def read_header(path, fps=None):
     if problem:
         raise BVHError(f"'{path}': {problem}")
     channel_count = sum(len(c) for c in channels)
-    rows = lines[k + 3:]
+    need = frame_count * channel_count * database.IMPORT_BYTES_PER_VALUE
+    if need > database.MEMORY_LIMIT_BYTES:
+        raise BVHError(f"'{path}': {frame_count:,} frames of {channel_count} channels need about "
+                       f"{need / 1e9:.1f} GB to import, over the {database.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; "
+                       f"split the clip")
+    body = "\n".join(raw_lines[body_start:])
+    counts = _values_per_line(body)
+    rows = np.flatnonzero(counts)                       # non-empty lines, as Blender reads them
     if len(rows) != frame_count:
         state = "is truncated: " if len(rows) < frame_count else ""
         raise BVHError(f"'{path}' {state}Frames says {frame_count} but the file holds {len(rows)} motion rows")
-    for number, tokens in rows:
-        if len(tokens) != channel_count:
-            raise BVHError(f"'{path}' line {number}: {len(tokens)} values in a motion row of "
-                           f"{channel_count} channels (is truncated or malformed)")
-    try:
-        motion = np.array([t for _, tokens in rows for t in tokens], dtype=np.float64).reshape(frame_count, -1)
-    except ValueError as e:
-        bad = next(number for number, tokens in rows if isinstance(_floats(tokens, len(tokens), ""), str))
-        raise BVHError(f"'{path}' line {bad}: the motion data holds a value that is not a number") from e
+    wrong = rows[counts[rows] != channel_count]
+    if len(wrong):
+        raise BVHError(f"'{path}' line {body_start + wrong[0] + 1}: {counts[wrong[0]]} values in a motion row of "
+                       f"{channel_count} channels (is truncated or malformed)")
+    values = _parse_numbers(body, frame_count * channel_count)
+    if values is None:
+        bad = next(r for r in rows if not all(_number_like(t) for t in raw_lines[body_start + r].split()))
+        raise BVHError(f"'{path}' line {body_start + bad + 1}: the motion data holds a value that is not a number")
+    motion = values.reshape(frame_count, channel_count)
     bad = database.first_non_finite(motion)
     if bad is not None:
-        raise BVHError(f"'{path}' line {rows[bad][0]} (frame {bad + 1}): the motion data holds NaN or infinite values")
+        raise BVHError(f"'{path}' line {body_start + rows[bad] + 1} (frame {bad + 1}): the motion data holds NaN "
+                       f"or infinite values")
     return BVHHeader(names, np.array(parents), np.array(offsets, dtype=np.float64),
                      np.array(end_sites, dtype=np.float64).reshape(-1, 3), np.array(end_parents, dtype=int),
                      channel_count, frame_count, frame_time_s, channels, motion)
+
+
+def _number_like(token):
+    try:
+        float(token)
+        return True
+    except ValueError:
+        return False
 
 
 def check_motion(path, header, metres_per_unit, database_fps, mirror=True):
@@ -232,11 +311,6 @@ def check_motion(path, header, metres_per_unit, database_fps, mirror=True):
             raise BVHError(f"'{path}': the root jumps at {speed:,.1f} m/s between frames {frame} and {frame + 1} "
                            f"(over {database.MAX_ROOT_SPEED_M_S:g} m/s, faster than a human moves; check the "
                            f"motion data or the scale)")
-    need = header.frame_count * header.channel_count * database.IMPORT_BYTES_PER_VALUE
-    if need > database.MEMORY_LIMIT_BYTES:
-        raise BVHError(f"'{path}': {header.frame_count:,} frames of {header.channel_count} channels need about "
-                       f"{need / 1e9:.1f} GB to import, over the {database.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; "
-                       f"split the clip")
     duration_s = (header.frame_count - 1) * header.frame_time_s
     problem = database.clip_size_problem(duration_s, len(header.joint_names), database_fps, mirror)
     if problem:

@@ -120,11 +120,18 @@ def test_a_root_jump_names_the_frames(tmp_path):
     bvh.check_motion(str(path), header, 1e-7, 30.0)
 
 
-def test_clips_too_long_for_memory_are_refused_before_import():
-    header = bvh.read_header(str(WALK))
-    header.frame_count = 20_000_000
-    with pytest.raises(bvh.BVHError, match=r"GB to import, over the 2 GB limit"):
-        bvh.check_motion(str(WALK), header, 0.01, 30.0)
+def test_clips_too_long_for_memory_are_refused_before_import(tmp_path):
+    """Refused from the Frames count, before the rows are read (and from the file size unread)."""
+    path = tmp_path / "huge.bvh"
+    path.write_text(re.sub(r"Frames:\s*152", "Frames: 20000000", WALK.read_text()))
+    with pytest.raises(bvh.BVHError, match=r"20,000,000 frames of 69 channels need about 345.0 GB to import, "
+                                           r"over the 2 GB limit"):
+        bvh.read_header(str(path))
+    big = tmp_path / "big.bvh"
+    with open(big, "wb") as f:
+        f.truncate(bvh.MAX_FILE_BYTES + 1)
+    with pytest.raises(bvh.BVHError, match=r"MB, more than a clip that fits"):
+        bvh.read_header(str(big))
     problem = database.clip_size_problem(76_000.0, 22, 30.0, True)
     assert "over the 2 GB limit" in problem and "may last up to" in problem
     assert database.clip_size_problem(3600.0, 22, 30.0, True) is None      # an hour in one clip builds
@@ -200,3 +207,17 @@ def test_a_frame_rate_set_by_hand_replaces_a_wrong_frame_time(tmp_path):
     header = bvh.read_header(str(path), fps=30.0)
     assert header.fps == pytest.approx(30.0)
     bvh.check_motion(str(path), header, 0.01, 30.0)
+
+
+def test_line_endings_tabs_and_blank_lines_read_alike(tmp_path):
+    plain = bvh.read_header(str(WALK))
+    text = WALK.read_text()
+    head, motion = text.split("MOTION")
+    variants = {"crlf": text.replace("\n", "\r\n"),
+                "tabs_and_blank_lines": head + "MOTION" + motion.replace(" ", "\t").replace("\n", "\n\n  \n")}
+    for name, variant in variants.items():
+        path = tmp_path / f"{name}.bvh"
+        path.write_bytes(variant.encode())
+        header = bvh.read_header(str(path))
+        np.testing.assert_array_equal(header.motion, plain.motion)
+        assert header.joint_names == plain.joint_names and header.frame_count == 152
