@@ -520,6 +520,7 @@ def run(args):
             preview = tempfile.mkdtemp(prefix=f".{os.path.basename(folder)}.", dir=os.path.dirname(folder))
             written.append(preview)
             render_result_preview(addon, scene, target, preview, folder)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)     # the renames are not cut in half
         if Interrupt.requested:
             raise KeyboardInterrupt
         os.replace(blend, output)
