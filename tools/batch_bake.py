@@ -27,7 +27,11 @@ Inputs
                 (x, y, z, t/time); without one, 2 columns are x,y, 3 are x,y,z and 4 are
                 x,y,z,t. Lines starting with '#' are skipped.
               JSON and CSV points become a Grease Pencil object with one POLY stroke (the
-              times as its `delta_time` attribute), as Add Path makes it.
+              times as its `delta_time` attribute), as Add Path makes it. A JSON object
+              may add "marks": [{"distance": 3.0, "frame": 72, "hold": 2.0, "gait": "RUN",
+              "facing_mode": "DIRECTION", "facing_angle": 1.57}, ...] (the fields of
+              path_object.motion_matching_marks; facing_target: an object name or a
+              ground point [x, y]); a .blend path keeps the marks stored on its object.
   --target    the armature that receives the baked action. When PATH is a .blend holding
               an armature of that name, it is appended and baked onto as it stands.
               Otherwise NAME is one of the imported clips (object name = BVH file name
@@ -87,6 +91,33 @@ def read_points_file(path):
         return path_files.read_points_file(path)
     except path_files.PathFileError as e:
         raise BatchError(str(e)) from None
+
+
+def read_marks(path):
+    """The marks of a JSON path file (tools/path_files.read_marks); BatchError otherwise."""
+    try:
+        return path_files.read_marks(path)
+    except path_files.PathFileError as e:
+        raise BatchError(str(e)) from None
+
+
+def add_marks(bpy, path_ob, marks):
+    """The path file's marks on the path object (path_object.motion_matching_marks); a
+    facing target given as a ground point [x, y] becomes an empty there."""
+    for number, values in enumerate(marks, start=1):
+        mark = path_ob.motion_matching_marks.add()
+        for name, value in values.items():
+            if name == "facing_target":
+                target = bpy.data.objects.get(value) if isinstance(value, str) else None
+                if isinstance(value, str) and target is None:
+                    raise BatchError(f"mark {number}: facing target '{value}' is not an object of the scene; "
+                                     f"give its ground point [x, y] instead")
+                if target is None:
+                    target = bpy.data.objects.new(f"Facing Target {number}", None)
+                    target.location = (value[0], value[1], 0.0)
+                    bpy.context.scene.collection.objects.link(target)
+                value = target
+            setattr(mark, name, value)
 
 
 def log(message):
@@ -415,6 +446,7 @@ def run(args):
         if args.path_object:
             raise BatchError("--path-object applies only to a .blend path file")
         points, times = read_points_file(path_file)
+    marks = [] if is_blend else read_marks(path_file)
     output = os.path.abspath(args.output)
     stems = {os.path.splitext(os.path.basename(f))[0] for f in clips_in}
     if args.target and not is_blend and args.target not in stems:
@@ -454,6 +486,7 @@ def run(args):
     except MotionMatchingError as e:
         raise BatchError(str(e)) from None
     settings.path = path_ob
+    add_marks(bpy, path_ob, marks)
     try:
         path = bridge.bake.path_as_baked(path_ob, bridge.request.from_scene(scene))
     except MotionMatchingError as e:

@@ -131,3 +131,55 @@ def read_points_file(path):
     if len(points) < 2:
         raise PathFileError(f"path file '{path}' holds {len(points)} point(s); a path needs at least 2")
     return points, times
+
+
+# The marks of a JSON path file: {"points": [...], "marks": [{...}, ...]}, each mark with
+# the names of path_object.motion_matching_marks (README, "Directing").
+MARK_FIELDS = {"distance": "number", "frame": "integer", "hold": "number", "gait": "text",
+               "facing_mode": "text", "facing_target": "target", "facing_angle": "number"}
+FACING_MODES = ("PATH", "TARGET", "DIRECTION")
+
+
+def read_marks(path):
+    """The marks of a JSON path file as dicts of MARK_FIELDS (facing_target: an object name
+    or a ground point [x, y]); [] for a CSV file or a JSON file without "marks"."""
+    if os.path.splitext(path)[1].lower() != ".json":
+        return []
+    source = f"path file '{path}'"
+    with open(path, encoding="utf-8") as f:
+        data = json.load(f)               # read_points_file has read it already
+    raw = data.get("marks", []) if isinstance(data, dict) else []
+    if not isinstance(raw, list):
+        raise PathFileError(f"{source}: \"marks\" must be a list of objects")
+    return [_mark(m, f"{source}: mark {i + 1}") for i, m in enumerate(raw)]
+
+
+def _mark(raw, where):
+    if not isinstance(raw, dict) or "distance" not in raw:
+        raise PathFileError(f"{where} must be an object with a \"distance\" (metres along the path)")
+    unknown = sorted(set(raw) - set(MARK_FIELDS))
+    if unknown:
+        raise PathFileError(f"{where}: unknown field(s) {', '.join(unknown)} (use {', '.join(MARK_FIELDS)})")
+    mark = {}
+    for name, value in raw.items():
+        kind = MARK_FIELDS[name]
+        if kind == "number":
+            mark[name] = _number(value, f"{where}, {name}")
+        elif kind == "integer":
+            number = _number(value, f"{where}, {name}")
+            if number != int(number) or number < 0:
+                raise PathFileError(f"{where}, {name} must be a whole frame number >= 0 (0: no timing), got {value}")
+            mark[name] = int(number)
+        elif kind == "text":
+            if not isinstance(value, str) or not value.strip():
+                raise PathFileError(f"{where}, {name} must be a non-empty string, got {value!r}")
+            mark[name] = value.strip()
+        elif isinstance(value, str) and value:
+            mark[name] = value
+        else:
+            mark[name] = _point(value, f"{where}, {name}")[:2]
+    if mark.get("facing_mode", "PATH").upper() not in FACING_MODES:
+        raise PathFileError(f"{where}, facing_mode must be one of {', '.join(FACING_MODES)}")
+    if "facing_mode" in mark:
+        mark["facing_mode"] = mark["facing_mode"].upper()
+    return mark

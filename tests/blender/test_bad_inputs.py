@@ -496,6 +496,12 @@ ROWS = [
     Row("mark_past_the_path_end", 'baking', marks((90.0, {})), bake, ("mark 1 is at 90.00 m", "m long")),
     Row("mark_timing_too_fast_for_the_clips", 'baking', marks((3.5, dict(frame=6))), bake,
         ("mark 1 needs", "m/s; the clips cover")),
+    Row("batch_mark_with_an_unknown_field", 'empty', nothing, batch(path="path.json", path_text=(
+        '{"points": [[0, 0], [4, 0]], "marks": [{"distance": 1.0, "speed": 2.0}]}')),
+        ("mark 1", "unknown field(s) speed")),
+    Row("batch_marks_out_of_order", 'empty', nothing, batch(path="path.json", path_text=(
+        '{"points": [[0, 0], [8, 0]], "marks": [{"distance": 2.0, "frame": 90}, {"distance": 6.0, "frame": 40}]}')),
+        ("mark 2 (frame 40)", "frame order")),
 ]
 
 

@@ -224,3 +224,34 @@ def test_clip_tags_are_automatic_editable_from_python_and_part_of_the_database_k
         clip.motion_matching_clip_tags = ""
         bpy.ops.motion_matching.build_database()
     assert settings.database_key == key
+
+
+def test_the_batch_bake_takes_marks_in_its_json_path(addon, world, tmp_path):
+    import json
+    import subprocess
+    import sys
+    from conftest import ACCAD_DIR, REPO_DIR
+    path = tmp_path / "marked.json"
+    x = np.linspace(0.0, 8.0, 81)
+    path.write_text(json.dumps({"points": np.c_[x, np.zeros_like(x)].tolist(), "marks": [
+        {"distance": 4.0, "frame": 97, "hold": 1.0, "facing_mode": "DIRECTION", "facing_angle": 1.5},
+        {"distance": 8.0, "facing_target": [8.0, -3.0], "facing_mode": "TARGET"}]}))
+    out = tmp_path / "marked.blend"
+    clips = [ACCAD_DIR / f"Male2_{n}.bvh" for n in ("A1_Stand", "B1_StandToWalk", "B3_Walk", "B2_WalkToStand")]
+    done = subprocess.run([sys.executable, str(REPO_DIR / "tools" / "batch_bake.py"), "--bvh", *map(str, clips),
+                           "--path", str(path), "--output", str(out), "--speed-mode", "CONSTANT", "--fps", "24"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    with bpy.data.libraries.load(str(out)) as (source, loaded):
+        loaded.objects = [n for n in source.objects if n == "Motion Path"]
+    ob = loaded.objects[0]
+    try:
+        marks = ob.motion_matching_marks
+        assert [(m.distance, m.frame, m.hold, m.facing_mode) for m in marks] == [
+            (pytest.approx(4.0), 97, pytest.approx(1.0), 'DIRECTION'), (pytest.approx(8.0), 0, 0.0, 'TARGET')]
+        assert marks[1].facing_target is not None and tuple(marks[1].facing_target.location)[:2] == (8.0, -3.0)
+    finally:
+        target = marks[1].facing_target
+        bpy.data.objects.remove(ob)
+        if target is not None:
+            bpy.data.objects.remove(target)
