@@ -109,7 +109,52 @@ def run(addon, target, durations_s=DURATIONS_S, modes=MODES, repeats=REPEATS, lo
         per = [r for r in rows if r["mode"] == mode]
         if len(per) >= 2:
             ratio[mode] = per[-1]["run_cpu_ms_per_frame"] / per[0]["run_cpu_ms_per_frame"]
-    return dict(rows=rows, ratio=ratio, target_ratio=TARGET_RATIO, repeats=repeats)
+    interleaved = {mode: interleaved_ratio(addon, target, mode, durations_s[0], durations_s[-1], position, heading)
+                   for mode in modes} if len(durations_s) >= 2 else {}
+    for mode, r in interleaved.items():
+        log(f"  interleaved {mode}: simulation {r['short_ms_per_frame']:.3f} -> {r['long_ms_per_frame']:.3f} "
+            f"CPU ms/frame ({r['ratio']:.2f}x)")
+    return dict(rows=rows, ratio=ratio, interleaved=interleaved, target_ratio=TARGET_RATIO, repeats=repeats)
+
+
+def interleaved_ratio(addon, target, mode, short_s, long_s, position, heading, chunk_yields=11):
+    """The simulation's CPU ms per frame on the long path and on the short one, measured
+    in turns in one process (a chunk of the long bake, then a whole short bake, and again)
+    so that the machine's load changes hit both alike; each bake's first chunk (its set-up)
+    is left out. {'short_ms_per_frame', 'long_ms_per_frame', 'ratio'}."""
+    import bpy
+    import harness
+
+    def job(duration_s):
+        points, times = winding_walk(duration_s)
+        harness.make_path(addon, path_suite.place(points, position, heading), times, name="Scale Path")
+        return addon.bridge.bake.BakeJob(addon.bridge.request.from_scene(
+            bpy.context.scene, target=target, facing=mode, write_action=False))
+
+    long_job = job(long_s)
+    steps = long_job.steps()
+    next(steps)
+    short_cpu = short_frames = long_cpu = 0.0
+    done = False
+    while not done:
+        started = time.process_time()
+        for _ in range(chunk_yields):
+            if next(steps, None) is None:
+                done = True
+                break
+        long_cpu += time.process_time() - started
+        short_job = job(short_s)
+        short_steps = short_job.steps()
+        next(short_steps)
+        started = time.process_time()
+        for _ in short_steps:
+            pass
+        short_cpu += time.process_time() - started
+        short_frames += len(short_job.simulation.rows) - 30          # (the first yield: 30 frames)
+    long_frames = len(long_job.simulation.rows) - 30
+    short_ms, long_ms = 1000.0 * short_cpu / short_frames, 1000.0 * long_cpu / long_frames
+    return dict(short_ms_per_frame=short_ms, long_ms_per_frame=long_ms, ratio=long_ms / short_ms,
+                short_s=short_s, long_s=long_s)
 
 
 def table_lines(result):
@@ -130,11 +175,17 @@ def table_lines(result):
     lines.append("")
     lines.append(f"Stages in wall-clock ms per simulated frame (BakeResult.timings_s); best of {result['repeats']} "
                  f"bakes by CPU time; a shared machine makes wall times noisy.")
+    goal = result["target_ratio"]
     for mode, ratio in result["ratio"].items():
-        met = "met" if 1.0 / result["target_ratio"] <= ratio <= result["target_ratio"] else "NOT met"
         lines.append("")
-        lines.append(f"{mode}: longest / shortest per-frame CPU cost after set-up = {ratio:.2f} (goal: within "
-                     f"{result['target_ratio'] - 1:.0%}: {met})")
+        lines.append(f"{mode}: longest / shortest per-frame CPU cost after set-up = {ratio:.2f} (separate bakes, "
+                     f"as the machine's load was at each)")
+    for mode, r in result.get("interleaved", {}).items():
+        met = "met" if 1.0 / goal <= r["ratio"] <= goal else "NOT met"
+        lines.append("")
+        lines.append(f"{mode}, interleaved (chunks of the {r['long_s']:g} s bake in turn with whole {r['short_s']:g} s "
+                     f"bakes, one process): simulation {r['short_ms_per_frame']:.3f} -> {r['long_ms_per_frame']:.3f} "
+                     f"CPU ms/frame, {r['ratio']:.2f}x (goal: within {goal - 1:.0%}: {met})")
     return lines
 
 

@@ -189,9 +189,12 @@ def key_table(report, figure_dir=""):
     sc = report.get("scale_path") or {}
     for mode, ratio in sc.get("ratio", {}).items():
         per = [r for r in sc["rows"] if r["mode"] == mode]
+        ab = sc.get("interleaved", {}).get(mode)
         lines.append(f"| Bake CPU ms/frame (after the set-up) against path length, {mode} | "
                      + ", ".join(f"{r['duration_s']:g} s: {r['run_cpu_ms_per_frame']:.2f}" for r in per)
-                     + f" (longest / shortest {ratio:.2f}) | within 20% |")
+                     + f" (longest / shortest {ratio:.2f}"
+                     + (f"; simulation interleaved {ab['short_s']:g} s vs {ab['long_s']:g} s: {ab['ratio']:.2f}x"
+                        if ab else "") + ") | within 20% |")
     pt = report.get("pace_training")
     lines.append("| Pace network training (operator, whole database) | "
                  + (f"{pt['seconds']:.1f} s ({pt['epochs']} epochs, CPU)" if pt and pt.get("seconds") else
@@ -348,6 +351,11 @@ def write_report(report, output, figure_links):
               "(path_suite.meander), one BakeJob each with keys written, Max Length automatic. The per-frame "
               "cost should not grow with the path (issue 16: within 20% from 10 s to 10 min). "
               "Plot: [scale_path.png](scale_path.png)", ""] + bench_scale_path.table_lines(report.get("scale_path")) + [""]
+    import bench_scale_database
+    lines += ["### Cost against database size", "",
+              "benchmarks/bench_scale_database.py: the bundled clips tiled, each copy jittered, to about 10k, 50k "
+              "and 100k database frames (one hour of motion). Plot (log-log, with the path length cost): "
+              "[scale.png](scale.png)", ""] + bench_scale_database.table_lines(report.get("scale_database")) + [""]
     import bench_import
     lines += ["### Import of many BVH clips", "",
               "benchmarks/bench_import.py: the bundled clips copied to 200 files, imported in one Import Mocap "
@@ -582,6 +590,16 @@ def main(argv=None):
     except Exception as e:  # noqa: BLE001  (the report says what failed)
         report["scale_path"] = dict(error=f"{type(e).__name__}: {e}")
 
+    log("cost against database size ...")
+    try:
+        import bench_scale_database
+        sizes = (10_000, 50_000) if args.quick else bench_scale_database.SIZES
+        modes = tuple(m for m in bench_scale_database.MODES if m in suite["modes"])
+        report["scale_database"] = bench_scale_database.run(addon, target, sizes, modes, log=log)
+        bench_scale_database.plot(report["scale_database"], output / "scale.png", report.get("scale_path"))
+    except Exception as e:  # noqa: BLE001  (the report says what failed)
+        report["scale_database"] = dict(error=f"{type(e).__name__}: {e}")
+
     log("search ...")
     recorded = [q for (mode, _), d in data.items() for q in d["queries"]]
     report["search"] = dict(
@@ -618,6 +636,8 @@ def main(argv=None):
                 items.append((r["path"], data[(mode, r["path"])], r))
     if (output / "scale_path.png").exists():
         figure_links.append(("Bake cost per frame against path length (log-log)", "scale_path.png"))
+    if (output / "scale.png").exists():
+        figure_links.append(("Cost against path length and database size (log-log)", "scale.png"))
     figure_links.insert(2, (f"The path suite from above ({main_mode})",
                             pathlib.Path(figures.suite_grid(output / "suite_topdown.png", items)).name))
 
