@@ -141,7 +141,7 @@ def _hierarchy(path, lines):
                 raise BVHError(f"{where}: the OFFSET of {key} '{' '.join(tokens[1:])}' must be followed by CHANNELS")
             channels.append(_channels(body[2][1], f"'{path}' line {body[2][0]}"))
             parents.append(stack[-1] if stack else -1)
-            names.append(" ".join(tokens[1:]))
+            names.append("_".join(tokens[1:]))          # as Blender's importer names the bone
             offsets.append(offset)
             stack.append(len(names) - 1)
             k += 4

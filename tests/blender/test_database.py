@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from conftest import ACCAD_DIR, CMU_CLIP, import_clips, scene_snapshot
+from conftest import ACCAD_DIR, CMU_CLIP, import_clips
 
 ACCAD_FILES = sorted(ACCAD_DIR.glob("*.bvh"))
 
@@ -38,7 +38,7 @@ def test_every_accad_clip_builds_into_one_database(addon, accad):
     assert set(np.round(db.clip_source_fps)) == {30, 120}
     assert db.features.shape == (db.frame_count, 27) and np.all(np.isfinite(db.features))
     # Hips stand at an adult's height once centimetres are detected.
-    hips = addon.core.skeleton.find_roles(db.bone_names)["hips"]
+    assert db.roles["hips"] == 0               # bone0_position is the hips' head
     assert 0.85 < np.median(db.bone0_position[:, 2]) < 1.0
     # Walks and runs both present: median root speed per gait class.
     speed = np.linalg.norm(db.root_velocity, axis=1)
@@ -238,3 +238,24 @@ def test_import_keys_match_blenders_importer(addon, clip):
     dot = np.abs(np.sum(full[0].rotations * fast[0].rotations, axis=-1))
     assert np.all(dot > 1 - 1e-9)
     np.testing.assert_allclose(full[0].root_location, fast[0].root_location, atol=1e-5)
+
+
+def test_a_joint_name_with_spaces_imports_as_blender_names_it(addon, tmp_path):
+    """Blender's importer joins a joint name's words with '_'; the keys still land on it."""
+    text = (ACCAD_DIR / "Male2_B3_Walk.bvh").read_text().replace("JOINT LeftArm", "JOINT Left Arm")
+    assert "JOINT Left Arm" in text
+    path = tmp_path / "Spaced.bvh"
+    path.write_text(text)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    mocap = addon.bridge.mocap
+    real, calls = mocap._import_one, []
+    mocap._import_one = lambda *args, **kwargs: calls.append(args[1]) or real(*args, **kwargs)
+    try:
+        ob = next(iter(import_clips([path]).values()))
+    finally:
+        mocap._import_one = real
+    assert len(calls) == 1              # the one-frame copy, keyed by the add-on: no second full import
+    bag = addon.bridge.armature.channelbag_of(ob)
+    curves = [fc for fc in bag.fcurves if fc.data_path == 'pose.bones["Left_Arm"].rotation_euler']
+    assert len(curves) == 3 and all(len(fc.keyframe_points) == 531 for fc in curves)
+    assert len({round(fc.keyframe_points[k].co[1], 4) for fc in curves for k in range(0, 531, 50)}) > 3
