@@ -340,7 +340,7 @@ def test_an_unfinished_bake_warns_with_its_end_distance(addon, world, capsys):
     assert "Info: Baked" not in out
     end = settings.result_end_distance
     assert end > 5.0 and not settings.result_arrived and settings.result_end_reason == 'cap'
-    assert f"Warning: The bake did not reach the path's end: it stopped at the Max Length 3 s cap" in out
+    assert "Warning: The bake did not reach the path's end: it stopped at the Max Length 3 s cap" in out
     assert f"{end:.2f} m from it" in out
     assert dict(addon.panels.main.result_rows(bpy.context.scene))["Arrived"] == "no: stopped at the Max Length cap"
     bpy.ops.motion_matching.bake()
