@@ -241,8 +241,8 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     def row_costs(frame, speed_m_s):
         cost = gait_row_cost(int(gait.desired_gait(speed_m_s)), demand_s())
         if settings.repetition_cost > 0.0 and rows:
-            # rows[k] played at frame k: the ones within the window (frame - k < window)
-            cost = cost.plus(rows[max(0, int(np.floor(frame - repetition_frames)) + 1):], repetition_cost)
+            # played[k] at frame k: the ones within the window (frame - k < window)
+            cost = cost.plus(played[max(0, int(np.floor(frame - repetition_frames)) + 1):len(rows)], repetition_cost)
         return cost
 
     position = np.array(start_position, dtype=np.float64)[:2]
@@ -311,8 +311,10 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     recoveries = 0
     end = path.position_at(path.length)
     end_tangent = path.tangent_at(path.length)
+    played = np.zeros(max(max_frames, 1), np.int64)   # rows as an array (the repetition cost's slices)
     for frame in range(max_frames):
         rows.append(row)
+        played[frame] = row
         positions.append(position.copy())
         headings.append(heading)
         progress_s.append(s)

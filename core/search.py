@@ -50,6 +50,8 @@ the row that a full scan of distance + cost returns, without an O(N) pass per qu
 A query marks excluded rows and sparse costs in a buffer: one query at a time per index.
 """
 
+import copy
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -166,27 +168,27 @@ class RowCost:
         self.boxed = boxed                  # (S, small) float32 per small box ('boxes'; 0 on padding)
         self.small_min = small_min          # (L, per_large) float32 minimum per small box, or None
         self.large_min = large_min          # (L,) float32 minimum per large box, or None
-        self.sparse_frames = np.zeros(0, np.int64) if sparse_frames is None else sparse_frames  # (K,) ascending
+        self.sparse_frames = np.zeros(0, np.int64) if sparse_frames is None else sparse_frames  # (K,)
         self.sparse_costs = np.zeros(0, np.float32) if sparse_costs is None else sparse_costs   # (K,) float32
+        self.sparse_max = 0.0
         self._shared = {}                   # per dense part: 'brute_base', row norms + compact
 
     def plus(self, frames, cost):
         """This cost with `cost` (scalar >= 0) added once on each of frames (K,) (repeats count once)."""
         if len(self.sparse_frames):
             raise ValueError("plus() applies to a RowCost without sparse costs")
-        frames = np.unique(np.asarray(frames, np.int64))
-        out = RowCost(self.index, self.per_frame, self.compact, self.boxed, self.small_min, self.large_min,
-                      frames, np.full(len(frames), cost, np.float32))
-        out.compact_max = self.compact_max
-        out._shared = self._shared
+        out = copy.copy(self)               # shares the dense part, its box minima and _shared
+        # Unsorted, repeats kept: the searches only ever assign a frame's cost (a repeat
+        # assigns the same value again), so a repeat counts once.
+        out.sparse_frames = np.asarray(frames, np.int64).ravel()
+        out.sparse_costs = np.full(len(out.sparse_frames), cost, np.float32)
+        out.sparse_max = float(np.float32(cost))
         return out
 
     def at(self, frame):
         """The cost (float) of one frame, as the search adds it."""
-        extra = np.float32(0.0)
-        k = int(np.searchsorted(self.sparse_frames, frame))
-        if k < len(self.sparse_frames) and self.sparse_frames[k] == frame:
-            extra = self.sparse_costs[k]
+        hit = np.flatnonzero(self.sparse_frames == frame)
+        extra = self.sparse_costs[hit[0]] if len(hit) else np.float32(0.0)
         return float(self.per_frame[frame] + extra)
 
     def dense(self):
@@ -226,9 +228,12 @@ class SearchIndex:
         self.num_frames, self.num_features = features.shape
         # Only candidate rows are indexed; compact row i is frame self.frames[i].
         self.frames = np.flatnonzero(mask)
+        self._compact_of = np.full(n, -1, np.int64)   # frame -> compact row, -1 for non-candidates
+        self._compact_of[self.frames] = np.arange(len(self.frames))
         self.rows = np.ascontiguousarray(features[self.frames])
         self._row_norms = None
         self._scan_cost = None
+        self._sparse_buffer = None
         if method == "auto":
             method = "brute" if len(self.frames) <= AUTO_BRUTE_MAX_ROWS else "boxes"
         if method == "kdtree":
@@ -335,9 +340,10 @@ class SearchIndex:
         frames = row_cost.sparse_frames
         if not len(frames):
             return frames, row_cost.sparse_costs
-        rows = np.searchsorted(self.frames, frames)
-        ok = rows < len(self.frames)
-        ok[ok] = self.frames[rows[ok]] == frames[ok]
+        rows = self._compact_of[frames]
+        ok = rows >= 0
+        if ok.all():
+            return rows, row_cost.sparse_costs
         return rows[ok], row_cost.sparse_costs[ok]
 
     def _compact_ranges(self, exclude):
@@ -363,7 +369,7 @@ class SearchIndex:
             if base is None:
                 base = row_cost._shared["brute_base"] = self._row_norms + row_cost.compact
             sparse_rows, sparse_costs = self._sparse_rows(row_cost)
-            cost_max = row_cost.compact_max + float(np.max(sparse_costs, initial=0.0))
+            cost_max = row_cost.compact_max + row_cost.sparse_max
         approx = self.rows @ query
         approx *= -2.0
         approx += base
@@ -380,11 +386,12 @@ class SearchIndex:
         cost = squared_distance(self.rows[close], query)
         if row_cost is not None:
             extra = row_cost.compact[close]
-            if len(sparse_rows):
-                hit = np.searchsorted(sparse_rows, close)
-                hit = np.minimum(hit, len(sparse_rows) - 1)
-                on = sparse_rows[hit] == close
-                extra = extra + np.where(on, sparse_costs[hit], np.float32(0.0))
+            if len(sparse_rows):     # the sparse part of the close rows, through a zeroed buffer
+                if self._sparse_buffer is None:
+                    self._sparse_buffer = np.zeros(len(self.rows), np.float32)
+                self._sparse_buffer[sparse_rows] = sparse_costs
+                extra = extra + self._sparse_buffer[close]
+                self._sparse_buffer[sparse_rows] = 0.0
             cost = cost + extra
         i = int(np.argmin(cost))  # the first minimum: the lowest frame wins ties
         return int(close[i]), cost[i]
