@@ -297,18 +297,9 @@ class BakeJob:
         facing = PaceFacing(self.network.copy()) if self.network is not None else None
         position, heading, pose = self.start
         settings = replace(self.request.match, max_duration_s=self.max_duration_s)
-        if core_marks.follows_clock(self.request.marks):      # timing marks, holds: on schedule
-            settings = replace(settings, follow_clock=True)
-        if self.request.marks:           # facings at the holds and the end; gaits by their clips' tags
-            to_match = self.match_path.length / self.path.length        # metres on the path matched
-            segments = tuple((lo * to_match, hi * to_match, g) for lo, hi, g in
-                             core_marks.gait_segments(self.request.marks, self.path.length))
-            settings = replace(settings, end_facing_rad=core_marks.end_facing_rad(self.path, self.request.marks),
-                               tag_segments=tuple((lo, hi, core_marks.gait_tag(g)) for lo, hi, g in segments))
-            windows = core_marks.hold_facings(self.match_path, self.request.marks)
-            turns = core_marks.facing_turns(segments)
-            if windows or turns:
-                facing = core_marks.MarkFacing(facing or matching.FacingModel(), windows, turns)
+        if self.request.marks:           # timing, holds, gaits by their clips' tags, facings (core.marks)
+            settings, facing = core_marks.directed(settings, facing, self.request.marks, self.path, self.match_path,
+                                                   self.start[0])
         steps = matching.simulation_steps(self.db, search_index(self.db), self.match_path, position, heading, pose,
                                           settings, facing, record=self.request.record)
         while True:
@@ -319,6 +310,19 @@ class BakeJob:
                 break
             yield fraction
         self.timings_s["simulate"] = time.perf_counter() - started
+        self.warnings += self.facing_warnings()
+
+    def facing_warnings(self):
+        """Messages for the target marks whose facing the clips could not keep (no such
+        sideways or backward motion): the mean error over the mark's stretch, in degrees."""
+        sim, k = self.simulation, self.path.length / self.match_path.length
+        position = self.start[0] + (sim.root_position - self.start[0]) * k      # world metres
+        errors = core_marks.target_facing_errors_deg(np.asarray(sim.path_s) * k, position, sim.root_heading,
+                                                     core_marks.target_segments(self.request.marks, self.path.length))
+        return [f"Mark {mark.number} faces '{mark.facing_target}' while travelling, but the clips kept it only "
+                f"within {error:.0f} deg on average (more than {core_marks.TARGET_FACING_LIMIT_DEG:.0f}): the "
+                f"database lacks such sideways or backward motion there" for mark, error in errors
+                if error > core_marks.TARGET_FACING_LIMIT_DEG]
 
     def run(self):
         """The whole bake as a generator of the fraction done (0 to 1): the simulation

@@ -313,10 +313,12 @@ class MarkFacing:
     """A facing model (core.matching.FacingModel) around another: during a hold with a
     facing (hold_facings, seconds on the schedule's clock) the future faces that way; on a
     backward or sidestep segment (facing_turns, metres along the path) it faces turned
-    from the travel; elsewhere it is the inner model's."""
+    from the travel; on a target's segment (target_segments) each future point faces the
+    target; elsewhere it is the inner model's."""
 
-    def __init__(self, inner, windows=(), turns=()):
+    def __init__(self, inner, windows=(), turns=(), targets=()):
         self.inner, self.windows, self.turns, self.clock_s = inner, list(windows), list(turns), 0.0
+        self.targets = list(targets)            # ((from_m, to_m, (x, y)), ...) facing that point
 
     def reset(self, position, heading):
         self.clock_s = 0.0
@@ -332,6 +334,9 @@ class MarkFacing:
         for lo_m, hi_m, angle in self.turns:
             inside = (path_s >= lo_m) & (path_s < hi_m)
             directions[inside] = rotated(directions[inside], angle)
+        for lo_m, hi_m, xy in self.targets:
+            inside = (path_s >= lo_m) & (path_s < hi_m)
+            directions[inside] = toward(np.asarray(future.positions)[inside], xy, directions[inside])
         t = self.clock_s + np.asarray(future.times_s, dtype=np.float64)
         for arrive_s, leave_s, angle in self.windows:
             inside = (t >= arrive_s) & (t <= leave_s)
@@ -370,3 +375,61 @@ def rotated(directions, angle_rad):
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     x, y = directions[..., 0], directions[..., 1]
     return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+# --- facing a target while travelling ----------------------------------------------------
+TARGET_FACING_LIMIT_DEG = 20.0   # mean facing error while facing a target; above it the bake warns
+
+
+def target_segments(marks, length_m):
+    """((from_m, to_m, (x, y), mark), ...): each 'TARGET' mark's stretch of the path, up to
+    the next mark with a facing of its own ('TARGET' or 'DIRECTION') or the end."""
+    facing = [m for m in along_path(marks) if m.facing_mode in ('TARGET', 'DIRECTION')]
+    ends = [m.distance_m for m in facing[1:]] + [length_m]
+    return tuple((float(m.distance_m), float(end), tuple(m.facing_target_xy), m) for m, end in zip(facing, ends)
+                 if m.facing_mode == 'TARGET' and m.facing_target_xy is not None and end > m.distance_m)
+
+
+def toward(points_xy, target_xy, fallback):
+    """Unit directions (K, 2) from points (K, 2) to target (2,); `fallback` (K, 2) at the target."""
+    d = np.asarray(target_xy, dtype=np.float64) - np.asarray(points_xy, dtype=np.float64)
+    n = np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.where(n > 1e-6, d / np.maximum(n, 1e-12), fallback)
+
+
+def target_facing_errors_deg(path_s, positions_xy, headings, segments):
+    """[(mark, mean |facing error| in degrees)] over the frames whose progress path_s (T,)
+    lies in each target segment (positions (T, 2), headings (T,) radians)."""
+    out = []
+    path_s = np.asarray(path_s)
+    for lo, hi, xy, mark in segments:
+        inside = (path_s >= lo) & (path_s < hi)
+        if not np.any(inside):
+            continue
+        d = np.asarray(xy) - np.asarray(positions_xy)[inside]
+        error = np.arctan2(d[:, 1], d[:, 0]) - np.asarray(headings)[inside]
+        out.append((mark, float(np.degrees(np.mean(np.abs((error + np.pi) % (2 * np.pi) - np.pi))))))
+    return out
+
+
+# --- one bake's directing -------------------------------------------------------------------
+
+def directed(settings, facing, marks, path, match_path, origin_xy):
+    """(MatchSettings, facing model) of a bake directed by `marks`.
+
+    settings: core.matching.MatchSettings; facing: its facing model or None (the tangent).
+    path: the schedule (scheduled_path) in world metres; match_path: the same as matched
+    (scaled by 1/k about origin_xy (2,) for a rig at another size, else path itself)."""
+    from dataclasses import replace
+    from .matching import FacingModel
+    k = match_path.length / path.length
+    o = np.asarray(origin_xy, dtype=np.float64)
+    segments = tuple((lo * k, hi * k, g) for lo, hi, g in gait_segments(marks, path.length))
+    targets = tuple((lo * k, hi * k, tuple(o + (np.asarray(xy) - o) * k)) for lo, hi, xy, _ in
+                    target_segments(marks, path.length))
+    settings = replace(settings, follow_clock=follows_clock(marks), end_facing_rad=end_facing_rad(path, marks),
+                       tag_segments=tuple((lo, hi, gait_tag(g)) for lo, hi, g in segments))
+    windows, turns = hold_facings(match_path, marks), facing_turns(segments)
+    if windows or turns or targets:
+        facing = MarkFacing(facing or FacingModel(), windows, turns, targets)
+    return settings, facing

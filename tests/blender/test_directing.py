@@ -255,3 +255,29 @@ def test_the_batch_bake_takes_marks_in_its_json_path(addon, world, tmp_path):
         bpy.data.objects.remove(ob)
         if target is not None:
             bpy.data.objects.remove(target)
+
+
+def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon, world):
+    target, db, (action, slot) = world
+    ob = straight_path(addon, target, 10.0)
+    position, heading = harness.character_start(addon, target)
+    car = bpy.data.objects.new("Car", None)
+    bpy.context.scene.collection.objects.link(car)
+    car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)   # 3 m left of the middle
+    try:
+        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = target.animation_data.action
+        result = addon.bridge.bake.result_for(baked.name)
+        facing = read_back_heading(target, db, baked)
+        hips, _ = harness.read_back(target, baked, db.bone_names, [])
+        target.animation_data.action, target.animation_data.action_slot = action, slot
+        sim = result.simulation
+        frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
+        k = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
+        to_car = np.asarray(car.location[:2]) - hips[k, db.roles["hips"], :2]
+        error = np.degrees(np.abs(wrap(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
+        assert error.mean() <= FACING_DEG, error.mean()
+        assert not result.warnings
+    finally:
+        bpy.data.objects.remove(car)
