@@ -161,23 +161,34 @@ def check_target_keeps_result(ob):
         source = ob.library.filepath if ob.library is not None else "a library"
         raise BakeError(f"Target '{ob.name}' is linked from {source}: an action baked onto it would be lost "
                         f"on save. Make a library override (Object > Library Override > Make) and bake onto that")
-    m = np.array(ob.matrix_world)[:3, :3]
+    world = world_matrix(ob)
+    m = np.array(world)[:3, :3]
+    shown = ", ".join(f"{v:.3g}" for v in world.to_scale())
+    if not np.all(np.isfinite(np.array(world))):
+        raise BakeError(f"Target '{ob.name}' has a transform with NaN or infinite values (scale {shown}): "
+                        f"reset its location, rotation and scale")
     scale = np.linalg.svd(m, compute_uv=False)
-    shown = ", ".join(f"{v:.3g}" for v in ob.matrix_world.to_scale())
-    if not np.all(np.isfinite(m)) or scale.min() < 1e-6:
+    if scale.min() < 1e-6:
         raise BakeError(f"Target '{ob.name}' has scale 0 ({shown}): set its scale (and its parents') to 1")
     if np.linalg.det(m) < 0.0:
         raise BakeError(f"Target '{ob.name}' is mirrored (scale {shown}, negative): the baked feet would float. "
-                        f"Set a positive scale, or apply the scale (Object > Apply > Scale) first")
+                        f"Give it a positive scale (mirror the path instead)")
     if scale.max() / scale.min() - 1.0 > NON_UNIFORM_SCALE:
         raise BakeError(f"Target '{ob.name}' has a non-uniform scale ({shown}): the baked legs would stretch. "
-                        f"Give it one scale on all axes, or apply the scale (Object > Apply > Scale) first")
+                        f"Give it the same scale on all three axes")
+
+
+def world_matrix(ob):
+    """The object's world matrix as evaluated now (ob.matrix_world is stale after a script
+    sets its location, rotation or scale until the depsgraph is evaluated)."""
+    import bpy
+    return ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world.copy()
 
 
 def object_scale(ob):
     """The uniform scale of object `ob` in the world (check_target_keeps_result refuses
     any other); exactly 1.0 within 1e-6."""
-    scale = float(np.cbrt(np.linalg.det(np.array(ob.matrix_world)[:3, :3])))
+    scale = float(np.cbrt(np.linalg.det(np.array(world_matrix(ob))[:3, :3])))
     return 1.0 if abs(scale - 1.0) < 1e-6 else scale
 
 
@@ -250,6 +261,7 @@ class BakeJob:
             raise BakeError("No path: draw one with Add Path, or choose a Grease Pencil or curve object in Path")
         check_frame_range(request.frame_start, 0.0, request.scene_fps)    # before the start pose is read there
         self.db = database(request)
+        check_target_keeps_result(request.target)
         # A rig with the capture's own skeleton is keyed directly; any other humanoid through
         # its bone map (bridge.retarget): matched on the capture skeleton, then transferred.
         self.retarget = None
@@ -260,7 +272,6 @@ class BakeJob:
             self.skeleton = retarget.source_skeleton(self.db)
         else:
             self.skeleton = target_skeleton(request.target, self.db)
-        check_target_keeps_result(request.target)
         self.network, self.network_source = None, None
         if request.facing == 'PACE':
             self.network, self.network_source, warning = pace.network_for(self.db, request.cache_dir)

@@ -343,6 +343,16 @@ def setup_curve_without_splines(t):
     t.settings.path = curve
 
 
+def setup_cmu_target(**attributes):
+    """Another skeleton's rig (the CMU clip, baked through its bone map) as the target."""
+    def setup(t):
+        rig = harness.import_clips_outside([CMU_CLIP])[0]
+        for name, value in attributes.items():
+            setattr(rig, name, value)
+        t.settings.target = rig
+    return setup
+
+
 def setup_linked_target(t):
     """The Character written to a library .blend and linked back (no override) as the target."""
     library = t.tmp_path / "rig_library.blend"
@@ -470,9 +480,14 @@ ROWS = [
     Row("bake_target_scale_zero", 'baking', lambda t: setattr(t.target, "scale", (0.0, 0.0, 0.0)), bake,
         ("has scale 0",)),
     Row("bake_target_mirrored", 'baking', lambda t: setattr(t.target, "scale", (-1.0, 1.0, 1.0)), bake,
-        ("is mirrored", "negative")),
+        ("is mirrored", "negative", "positive scale")),
     Row("bake_target_non_uniform_scale", 'baking', lambda t: setattr(t.target, "scale", (1.0, 2.0, 1.0)), bake,
-        ("non-uniform scale", "apply the scale")),
+        ("non-uniform scale", "same scale on all three axes")),
+    Row("bake_retargeted_rig_scale_zero", 'baking', setup_cmu_target(scale=(0.0, 0.0, 0.0)), bake, ("has scale 0",)),
+    Row("bake_retargeted_rig_mirrored", 'baking', setup_cmu_target(scale=(1.0, -1.0, 1.0)), bake,
+        ("is mirrored", "negative")),
+    Row("bake_target_nan_location", 'baking', lambda t: setattr(t.target, "location", (float("nan"), 0.0, 0.0)), bake,
+        ("nan or infinite values", "reset its location")),
     Row("bake_frame_start_beyond_blender", 'baking', set_setting(frame_start=2_000_000), bake,
         ("frame start 2000000 is outside blender's frame range",)),
     Row("bake_keys_past_the_last_frame", 'baking', set_setting(frame_start=1_048_500), bake,
