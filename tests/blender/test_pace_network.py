@@ -63,10 +63,11 @@ def test_the_turn_rate_envelope_is_learned_from_the_clips(addon, accad_db):
     trained = addon.core.pace_train.train(accad_db, leave_out=leave, settings=short_settings(addon)).network
     np.testing.assert_allclose(trained.turn_limits_rad_s, limits)
     np.testing.assert_allclose(trained.turn_speeds_m_s, speeds)
-    # The shipped network carries the envelope of every bundled clip and mirror.
+    # The shipped network carries the envelope of every bundled clip and mirror (to the
+    # float32 precision of the imported keys, which Import Mocap writes itself).
     shipped = addon.core.pace_network.PaceNetwork.load(addon.bridge.pace.SHIPPED_PATH)
     full = pace.turn_envelope(pace.training_sequences(accad_db))
-    np.testing.assert_allclose(shipped.turn_limits_rad_s, full[1], rtol=1e-9)
+    np.testing.assert_allclose(shipped.turn_limits_rad_s, full[1], rtol=1e-6)
     # Without the runs the fastest band (4 m/s) has no frames and takes its neighbour's limit.
     assert limits[-1] == limits[-2] and not np.allclose(limits, full[1])
     walking = np.degrees(full[1][list(full[0]).index(1.4)])
