@@ -367,6 +367,7 @@ def plot(result, path, scale_path=None):
     rows = result["rows"]
     frames = [r["frames"] for r in rows]
     series = [("build (s)", [r["build_s"] for r in rows]),
+              ("build, CPU (s)", [r["build_cpu_s"] for r in rows]),
               ("cache load (s)", [r["load_s"] for r in rows]),
               ("search (µs)", [r["us_per_search"]["auto"] for r in rows]),
               ("brute-force search (µs)", [r["us_per_search"]["brute"] for r in rows])]

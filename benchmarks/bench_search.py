@@ -137,6 +137,18 @@ def time_queries(indices, queries, exclude, repeats=5):
     return best, results
 
 
+def make_index(search, features, mask, method):
+    """SearchIndex of `method`; 'boxes_time' is the boxes over runs of consecutive frames
+    (Holden's layout, box_order='time') for comparison with the k-d boxes."""
+    if method == "boxes_time":
+        return search.SearchIndex(features, mask, method="boxes", box_order="time")
+    return search.SearchIndex(features, mask, method=method)
+
+
+def used_method(index, method):
+    return "boxes_time" if method == "boxes_time" else index.method
+
+
 def run(search, sizes, n_queries, methods, kinds):
     """One result row per (size, query kind, method); 'brute' must be among the methods.
     search: the add-on's core.search module (addon.core.search)."""
@@ -151,13 +163,13 @@ def run(search, sizes, n_queries, methods, kinds):
         indices, build_s = {}, {}
         for m in methods:
             t0 = time.perf_counter()
-            indices[m] = search.SearchIndex(features, mask, method=m)
+            indices[m] = make_index(search, features, mask, m)
             build_s[m] = time.perf_counter() - t0
         for kind in kinds:
             queries, exclude = controller_queries(features, mask, n_queries, kind)
             timings, results = time_queries(indices, queries, exclude)
             for m in methods:
-                used = indices[m].method
+                used = used_method(indices[m], m)
                 exact = all(a[0] == b[0] and abs(a[1] - b[1]) <= 1e-5
                             for a, b in zip(results[m], results["brute"]))
                 rows.append(dict(
@@ -173,7 +185,7 @@ def main(argv=None):
     parser.add_argument("--json", help="write the results to this file")
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000])
     parser.add_argument("--queries", type=int, default=1000)
-    parser.add_argument("--methods", nargs="+", default=["brute", "boxes", "kdtree", "auto"])
+    parser.add_argument("--methods", nargs="+", default=["brute", "boxes", "boxes_time", "kdtree", "auto"])
     parser.add_argument("--kinds", nargs="+", default=["blend", "noisy"])
     args = parser.parse_args(argv)
     methods = ["brute"] + [m for m in args.methods if m != "brute"]
