@@ -20,6 +20,7 @@ HIPS_SHIFT_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that move
 LANDING_FOLLOWS_SHIFT = 0.75  # a foot lands this share of the body's move toward the last plant along
 HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about its toe tip (heel up)
 HEEL_RAISE_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of that turn
+KNEE_POLE_SMOOTHING_FRAMES = 2.0  # Gaussian sigma of the knee's direction (see _knee_pole)
 HIPS_SHIFT_PASSES = 3          # the locks move with the body: solved again this many times
 
 
@@ -131,6 +132,15 @@ def _heel_raise(hip, ankle, tip, reach, contact):
     return turn, tip + quat.mul_vec(turn, to_ankle)
 
 
+def _knee_pole(gpos, chain):
+    """(F, 3) where the knee points: the animation's bend (knee off the hip-ankle line),
+    averaged over a few frames, so that a nearly straight leg, whose own bend direction is
+    noise, does not flip its knee around when the lock bends it."""
+    upleg, knee, foot, _ = chain
+    bend = gpos[:, knee] - 0.5 * (gpos[:, upleg] + gpos[:, foot])
+    return gaussian_smooth(bend, KNEE_POLE_SMOOTHING_FRAMES)
+
+
 def _hips_shift(gpos, chains, ankle_targets):
     """(F, 3) horizontal world move of the whole body toward the ankle targets its legs
     cannot reach short of their soft reach (the root moves instead of a planted foot)."""
@@ -228,7 +238,8 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         turn, ankle_target = _heel_raise(gpos[:, upleg], ankle_target, tip_target,
                                          _reach_m(gpos, upleg, knee, foot), contacts[:, chains.index(chain)])
         new_up, new_knee = ik.two_bone_ik(gpos[:, upleg], gpos[:, knee], gpos[:, foot], ankle_target,
-                                          grot[:, upleg], grot[:, knee], soft_m=ik.SOFT_REACH_M)
+                                          grot[:, upleg], grot[:, knee], pole_dir=_knee_pole(gpos, chain),
+                                          soft_m=ik.SOFT_REACH_M)
         foot_global = quat.mul(turn, grot[:, foot])
         parent_of_up = skeleton.parents[upleg]
         base_up = quat.mul(grot[:, parent_of_up], local_rest[0][upleg]) if parent_of_up >= 0 \

@@ -91,9 +91,7 @@ def test_3_a_circle_does_not_cycle_through_a_few_turning_snippets(addon, world):
     assert review["longest_repeat_s"] <= LONGEST_REPEAT_S, review
 
 
-# The zigzag walk is left out: it still plays running turns at a corner (issue 17 stays open;
-# the benchmark's shot review table shows the figure).
-@pytest.mark.parametrize("name", [n for n in WALKS if n != "zigzag"])
+@pytest.mark.parametrize("name", WALKS)
 def test_4_walking_paths_play_no_running_frames_and_the_hips_dip_as_in_walks(addon, world, name):
     target, db, source, _ = world
     review, _, _ = baked(addon, world, name)

@@ -1,6 +1,8 @@
 """Issue 17 (shot-ready motion), core parts: the soft reach limit of the IK, lock blending,
 the repetition cost, the gait labels and gait cost."""
 
+import dataclasses
+
 import numpy as np
 
 from core import gait, ik, matching, quat, search
@@ -154,3 +156,43 @@ def test_no_frame_is_played_a_third_time_within_the_repetition_window():
     # in the window is left out of the next search (at most until then: a search interval).
     search_frames = int(round(matching.MatchSettings().search_interval_s * 30.0))
     assert longest[2] <= search_frames < longest[0], longest
+
+
+def test_planted_toes_stay_put_while_the_root_is_pulled_away():
+    """Foot locking: a root that sways 0.25 m sideways (as root corrections and clip switches
+    move it) moves the body toward the planted toes, not the toes (core.footlock)."""
+    from test_matching import straight_path, walking_clip
+    from test_skeleton_fk_features import leg_rig
+    from core import database, footlock, output
+    rig = leg_rig()
+    clips = [walking_clip(rig, f"walk_{k}", speed, 0.0) for k, speed in enumerate([1.3, 1.0])]
+    db = database.build(clips, 30.0, mirror=True)
+    # (The rig's legs swing rigidly, its toes never touch the floor: a toe is flagged as
+    # planted where it moves slowest in its clip.)
+    toes = [db.roles["left_toe"], db.roles["right_toe"]]
+    slow = []
+    for c in range(len(db.clip_names)):
+        grot, gpos = output.clip_world_pose(db, c, rig)
+        tips = rig.tails(grot, gpos)[:, toes]
+        speed = np.linalg.norm(np.gradient(tips[..., :2], axis=0), axis=-1) * 30.0
+        slow.append(speed < 1.2)
+    db = dataclasses.replace(db, contacts=np.concatenate(slow))
+    index = search.SearchIndex(db.normalised_features, db.candidate)
+    sim = matching.simulate(db, index, straight_path(6.0), np.zeros(2), 0.0)
+    t = np.arange(len(sim.rows)) / 30.0
+    sim.root_position = sim.root_position + np.stack([np.zeros_like(t), 0.25 * np.sin(2 * np.pi * 1.0 * t)], 1)
+    baked = output.assemble(db, sim, rig, np.eye(4), halflife_s=0.1)
+    contacts = db.contacts[sim.rows]
+
+    def worst_drift(b):
+        tips = rig.tails(b.world_rotations, b.world_positions)[:, toes]
+        return max((np.linalg.norm(tips[a:e, k, :2] - tips[a, k, :2], axis=-1).max()
+                    for k in range(2) for a, e in ik.contact_runs(contacts[:, k])), default=0.0)
+
+    assert contacts.any() and worst_drift(baked) > 0.05          # the sway drags the animated feet
+    locked = footlock.lock_feet(db, baked, rig, np.eye(4))
+    assert worst_drift(locked) < 0.003, worst_drift(locked)
+    # Whatever moved toward the feet (the legs, the body, the heels), the hips accelerate
+    # little more than the sway itself makes them.
+    hips = lambda b: np.abs(np.diff(b.world_positions[:, 0], 2, axis=0)).max() * 30.0 ** 2
+    assert hips(locked) < hips(baked) + 15.0, (hips(baked), hips(locked))
