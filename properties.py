@@ -97,6 +97,9 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                                 "whichever is longer, plus a margin")
     show_overlay: BoolProperty(name="Show Overlay", default=False,
                                description="Draw the resampled path and baked hips trajectory")
+    live: BoolProperty(name="Live", default=False,
+                       description="Bake again whenever the stroke, the marks or the settings change, replacing "
+                       "only the previous live result (turn off to stop)")
 
     # --- results of the last bake ---------------------------------------
     result_action: StringProperty(name="Baked Action", default="")

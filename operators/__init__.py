@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Operators: one feature per module, each with its own classes and register()."""
 
-from . import import_mocap, build_database, train_pace_network, add_path, bake, marks
+from . import import_mocap, build_database, train_pace_network, add_path, bake, marks, live
 
-_modules = (import_mocap, build_database, train_pace_network, add_path, bake, marks)
+_modules = (import_mocap, build_database, train_pace_network, add_path, bake, marks, live)
 
 
 def register():

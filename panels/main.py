@@ -16,6 +16,7 @@ import bpy
 
 from .. import properties
 from ..bridge import mocap, preview, store
+from ..bridge.live import status as live_status
 from ..core.errors import MotionMatchingError
 from ..core.path import cruise_speed_range
 
@@ -399,6 +400,10 @@ class MOTION_MATCHING_PT_bake(_SubPanel, bpy.types.Panel):
         row = layout.row()
         row.scale_y = 1.5
         row.operator("motion_matching.bake", icon='RENDER_ANIMATION')
+        layout.prop(settings, "live")
+        text, _ = live_status()
+        if settings.live and text:
+            layout.label(text=text, icon='INFO')
 
 
 class MOTION_MATCHING_PT_bake_advanced(_MotionPanel, bpy.types.Panel):
