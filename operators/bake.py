@@ -110,6 +110,10 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             self._steps.close()
             self.end_modal(context)
             return self._fail(e)
+        except Exception:
+            self._steps.close()           # an unexpected failure still ends the timer and progress bar
+            self.end_modal(context)
+            raise
 
 
 classes = (MOTION_MATCHING_OT_bake,)
