@@ -1,4 +1,10 @@
-"""BVH import onto armatures with Blender's own importer, units detected from the skeleton."""
+"""BVH import onto armatures with Blender's own importer, units detected from the skeleton.
+
+All or nothing per call: every file is read in full and checked by core.bvh first, and
+whatever Blender's importer made is removed again if it fails on one. Blender's importer
+runs in an empty staging scene (its operators' scene updates stay cheap however many clips
+the file holds) on a one-frame copy of each file, and the add-on keys all frames itself.
+"""
 
 import os
 import tempfile
@@ -11,6 +17,13 @@ from . import armature
 from .armature import SOURCE_FPS_PROP
 
 DATABASE_COLLECTION = "Motion Database"
+# Blender's importer writes every keyframe from Python one by one, which is most of an
+# import's time; with FAST_KEYS it imports a one-frame copy of each file (the armature,
+# rotation modes, F-curves and axis conversion exactly as it makes them) and the add-on
+# writes the keys of all frames at once from its own parse of the file (_write_keys).
+FAST_KEYS = True
+AXIS_CONVERSION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # BVH Y up, -Z forward -> Z up
+LINEAR = 1                      # Keyframe.interpolation 'LINEAR' as foreach_set takes it
 
 
 def database_collection(scene, create=True):
@@ -99,15 +112,6 @@ def _import_one(context, path, factor, shown=None):
     if not any(ob.type == 'ARMATURE' for ob in new):
         raise bvh.BVHError(f"Blender's BVH importer made no armature from '{shown}'")
     return new
-
-
-# Blender's importer writes every keyframe from Python one by one, which is most of an
-# import's time; with FAST_KEYS it imports a one-frame copy of each file (the armature,
-# rotation modes, F-curves and axis conversion exactly as it makes them) and the add-on
-# writes the keys of all frames at once from its own parse of the file (_write_keys).
-FAST_KEYS = True
-AXIS_CONVERSION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # BVH Y up, -Z forward -> Z up
-LINEAR = 1                      # Keyframe.interpolation 'LINEAR' as foreach_set takes it
 
 
 def _one_frame_copy(path, header, folder):
