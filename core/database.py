@@ -387,10 +387,20 @@ def _on_reference(clip, first):
 
 
 def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progress=None):
-    """Build a Database from ClipData. Raises DatabaseError naming the clip at fault.
+    """Build a Database from ClipData. Raises DatabaseError naming the clip at fault (and
+    when the machine runs out of memory although the limits were kept).
 
     progress(fraction) is called after each clip when given.
     """
+    try:
+        return _build(clips, fps, mirror, weights, role_overrides, progress)
+    except MemoryError:
+        frames = sum(len(c.rotations) for c in clips)
+        raise DatabaseError(f"Not enough memory to build a database of {len(clips)} clips ({frames:,} frames); "
+                            f"close other programs or build from fewer clips") from None
+
+
+def _build(clips, fps, mirror, weights, role_overrides, progress):
     if not clips:
         raise DatabaseError("No clips to build from: import BVH motion or select armatures with actions")
     for clip in clips:

@@ -221,3 +221,11 @@ def test_line_endings_tabs_and_blank_lines_read_alike(tmp_path):
         header = bvh.read_header(str(path))
         np.testing.assert_array_equal(header.motion, plain.motion)
         assert header.joint_names == plain.joint_names and header.frame_count == 152
+
+
+def test_running_out_of_memory_in_a_build_is_a_clear_error(monkeypatch):
+    def no_memory(*args, **kwargs):
+        raise MemoryError
+    monkeypatch.setattr(database, "_clip_rows", no_memory)
+    with pytest.raises(database.DatabaseError, match=r"Not enough memory to build a database of 1 clips"):
+        database.build([_clip()])
