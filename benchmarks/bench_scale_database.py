@@ -21,6 +21,7 @@ Timings are wall clock (and CPU) on a shared machine: noisy.
 import argparse
 import dataclasses
 import json
+import os
 import pathlib
 import pickle
 import resource
@@ -114,22 +115,27 @@ def for_index(index, calls):
 
 
 def time_searches(indices, calls, repeats=SEARCH_REPEATS):
-    """Mean over the searches of each search's best of `repeats` seconds, for each index
-    {name: SearchIndex}, the methods interleaved within every repeat (a process descheduled
-    by the others on a shared machine makes single searches slow; the best of each filters
-    that out); and their results."""
+    """({name: mean wall seconds}, {name: mean CPU seconds}, {name: results}) per search for
+    each index {name: SearchIndex}: the mean over the searches of each search's best of
+    `repeats`, the methods interleaved within every repeat (on a shared machine a process
+    descheduled by the others makes single searches slow; the best of each filters much of
+    that out, the CPU time, BLAS on one thread, the rest)."""
     args = {m: for_index(index, calls) for m, index in indices.items()}
-    best, results = {m: np.full(len(calls), np.inf) for m in indices}, {}
-    clock = time.perf_counter
+    wall = {m: np.full(len(calls), np.inf) for m in indices}
+    cpu = {m: np.full(len(calls), np.inf) for m in indices}
+    results = {}
+    clock, cpu_clock = time.perf_counter, time.process_time
     for _ in range(repeats):
         for m, index in indices.items():
-            out, seconds = [], best[m]
+            out, w, c = [], wall[m], cpu[m]
             for k, a in enumerate(args[m]):
-                started = clock()
+                started, cpu_started = clock(), cpu_clock()
                 out.append(index.nearest(*a))
-                seconds[k] = min(seconds[k], clock() - started)
+                c[k] = min(c[k], cpu_clock() - cpu_started)
+                w[k] = min(w[k], clock() - started)
             results[m] = out
-    return {m: float(np.mean(b)) if len(b) else 0.0 for m, b in best.items()}, results
+    mean = lambda d: {m: float(np.mean(v)) if len(v) else 0.0 for m, v in d.items()}   # noqa: E731
+    return mean(wall), mean(cpu), results
 
 
 def worker(clips_file, frames, cache_dir):
@@ -172,7 +178,7 @@ def worker(clips_file, frames, cache_dir):
     if auto.method != "boxes":
         indices["boxes"] = core.search.SearchIndex(features, db.candidate, method="boxes")
     calls, sim_frames = recorded_searches(core, db, auto)
-    seconds, results = time_searches(indices, calls)
+    seconds, cpu_seconds, results = time_searches(indices, calls)
     exact = {m: results[m] == results["brute"] for m in indices}
     costed = sum(bool(c is not None and (c.compact_max > 0 or len(c.sparse_frames))) for _, _, c in calls)
     return dict(frames=db.frame_count, candidates=db.candidate_count, clips=len(clips),
@@ -182,7 +188,8 @@ def worker(clips_file, frames, cache_dir):
                 load_cpu_s=load_cpu_s, load_first_s=loads[0][0],
                 index_s=index_s, method=auto.method, searches=len(calls), searches_with_costs=costed,
                 search_frames=sim_frames, us_per_search={m: s * 1e6 for m, s in seconds.items()},
-                speedup=seconds["brute"] / seconds["auto"], exact=exact, key=db.key, cache_path=str(path))
+                cpu_us_per_search={m: s * 1e6 for m, s in cpu_seconds.items()},
+                speedup=seconds["brute"] / seconds["auto"], cpu_speedup=cpu_seconds["brute"] / cpu_seconds["auto"], exact=exact, key=db.key, cache_path=str(path))
 
 
 def build_size(clips_file, frames, cache_dir, log=print):
@@ -191,7 +198,10 @@ def build_size(clips_file, frames, cache_dir, log=print):
     code = (f"import sys; sys.path.insert(0, {str(BENCH_DIR)!r}); import json, bench_scale_database as b; "
             f"r = b.worker({str(clips_file)!r}, {int(frames)}, {str(cache_dir)!r}); "
             f"open({str(out)!r}, 'w').write(json.dumps(r))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    # BLAS on one thread: the brute scan's CPU time is its work (two threads on a shared
+    # machine are not faster), and the process's CPU time is the build's.
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     if done.returncode != 0:
         raise RuntimeError(f"the {frames}-frame worker failed: {done.stderr.strip()[-2000:]}")
     return json.loads(out.read_text())
@@ -311,17 +321,20 @@ def table_lines(result):
     g = result["goals"]
     modes = sorted({m for r in result["rows"] for m in r["bake"]})
     lines = ["| frames | clips | build s (CPU) | peak MB | cache load s | search µs (method) | brute µs | speed-up "
-             "| boxes µs | exact | " + " | ".join(f"bake {m} ms/frame" for m in modes) + " |",
-             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(modes)]
+             "| search CPU µs | brute CPU µs | CPU speed-up | boxes µs | exact | "
+             + " | ".join(f"bake {m} ms/frame" for m in modes) + " |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(modes)]
     for r in result["rows"]:
-        us = r["us_per_search"]
+        us, cpu = r["us_per_search"], r["cpu_us_per_search"]
         boxes = us.get("boxes", us["auto"])
         lines.append(
             f"| {r['frames']:,} | {r['clips']} | {r['build_s']:.1f} ({r['build_cpu_s']:.1f}){_met(r, r['build_s'], g['build_s'])} "
             f"| {r['peak_mb']:.0f}{_met(r, r['peak_mb'], g['peak_mb'])} | {r['load_s']:.2f} (first {r['load_first_s']:.2f})"
             f"{_met(r, r['load_s'], g['load_s'])} "
             f"| {us['auto']:.0f} ({r['method']}){_met(r, us['auto'], g['search_us'])} | {us['brute']:.0f} "
-            f"| {r['speedup']:.1f}x{_met(r, r['speedup'], g['speedup'], below=False)} | {boxes:.0f} "
+            f"| {r['speedup']:.1f}x{_met(r, r['speedup'], g['speedup'], below=False)} "
+            f"| {cpu['auto']:.0f}{_met(r, cpu['auto'], g['search_us'])} | {cpu['brute']:.0f} "
+            f"| {r['cpu_speedup']:.1f}x{_met(r, r['cpu_speedup'], g['speedup'], below=False)} | {boxes:.0f} "
             f"| {'yes' if all(r['exact'].values()) else 'NO'} | "
             + " | ".join(f"{r['bake'][m]['ms_per_frame']:.2f}{_met(r, r['bake'][m]['ms_per_frame'], g['bake_ms'])}"
                          for m in modes) + " |")
@@ -337,7 +350,7 @@ def table_lines(result):
               "page cache may not hold the file yet). Search: every search core.matching.simulate made along "
               f"{', '.join(result['search_paths'])} (TANGENT), with its exclusions and gait and repetition row "
               "costs, by the bake's index ('auto') against brute force: the mean over the searches of each "
-              f"search's best of {SEARCH_REPEATS} interleaved repeats; 'exact': the same frame and cost for every search. "
+              f"search's best of {SEARCH_REPEATS} interleaved repeats, wall clock and CPU time (BLAS on one thread); 'exact': the same frame and cost for every search. "
               f"Bake: BakeJob along {', '.join(result['bake_paths'])}, keys written, wall ms per simulated "
               "frame, best of 2 by CPU time. A shared machine makes every timing noisy."]
     return lines
