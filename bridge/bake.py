@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..core import features as feat
-from ..core import footlock, gait, matching, metrics, output, sampling
+from ..core import fk, footlock, gait, matching, metrics, output, quat, sampling
 from ..core import marks as core_marks
 from ..core import retarget as core_retarget
 from ..core.errors import MotionMatchingError
@@ -91,7 +91,43 @@ def start_state(ob, scene, frame, roles, in_draw=False):
     if "left_foot" in j and "right_foot" in j:
         pose[feat.LEFT_FOOT_POSITION] = feat.to_local3(j["left_foot"][0] - origin, heading[0])
         pose[feat.RIGHT_FOOT_POSITION] = feat.to_local3(j["right_foot"][0] - origin, heading[0])
+        if not in_draw and animated_before(ob, frame):
+            # Animation before the start: the bake continues its velocities (the first search
+            # matches a moving pose, not a standing start).
+            before, _ = armature.world_heads_at(ob, scene, frame - 1)
+            fps = scene.render.fps / scene.render.fps_base
+            for role, part in (("left_foot", feat.LEFT_FOOT_VELOCITY), ("right_foot", feat.RIGHT_FOOT_VELOCITY),
+                               ("hips", feat.HIP_VELOCITY)):
+                pose[part] = feat.to_local3((j[role][0] - before[names.index(roles[role])]) * fps, heading[0])
     return root_xy[0], float(heading[0]), pose
+
+
+def continue_from(ob, scene, frame, db):
+    """(root-relative rotations (B, 4), angular velocities (B, 3) rad/s, root bone relative
+    position (3,) and velocity (3,) m/s) of armature `ob` at `frame` from its animation
+    (frames frame - 1 and frame), in the database's bone order and root frame
+    (core.inertialize.inertialized_pose's start)."""
+    clip = armature.read_clip(ob, scene, frame_range=(frame - 1, frame))
+    grot, gpos = fk.to_world(np.array(ob.matrix_world), *fk.forward(clip.skeleton, clip.rotations,
+                                                                     clip.root_location))
+    index = [clip.skeleton.names.index(n) for n in db.bone_names]
+    grot, gpos = grot[:, index], gpos[:, index]
+    roles = db.roles
+    root_xy, heading = feat.root_frame(gpos[:, roles["hips"]], gpos[:, roles["left_upleg"]],
+                                       gpos[:, roles["right_upleg"]])
+    unyaw = quat.inv(quat.from_angle_z(heading))
+    g = quat.mul(unyaw[:, None], grot)
+    fps = scene.render.fps / scene.render.fps_base
+    w = quat.to_scaled_angle_axis(quat.abs(quat.mul(g[1], quat.inv(g[0])))) * fps
+    origin = np.concatenate([root_xy, np.zeros((2, 1))], axis=1)
+    p = quat.mul_vec(unyaw, gpos[:, 0] - origin)
+    return g[1], w, p[1], (p[1] - p[0]) * fps
+
+
+def animated_before(ob, frame):
+    """True when armature `ob`'s action has keys before `frame` (a bake there continues it)."""
+    action = ob.animation_data.action if ob.animation_data else None
+    return action is not None and action.frame_range[0] < frame - 1e-3
 
 
 def database_roles(db):
@@ -353,6 +389,15 @@ class BakeJob:
                 pass
         return self.result
 
+    def continued(self):
+        """The pose and velocities the target has at Frame Start when it is animated before
+        it (continue_from), for a target with the capture's skeleton at scale 1; else None."""
+        request = self.request
+        if self.retarget is not None or self.object_scale != 1.0 or \
+                not animated_before(request.target, request.frame_start):
+            return None
+        return continue_from(request.target, request.scene, request.frame_start, self.db)
+
     def stages(self):
         """Pose the simulation, pin the feet, measure, write the keys, as a generator of the
         fraction of these stages done; sets self.result. Only the key writing touches
@@ -370,7 +415,7 @@ class BakeJob:
         else:
             # Posed at the capture's size: the object matrix without its scale about the start.
             world = np.linalg.inv(about_start(self.start[0], self.object_scale)) @ world
-            baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s)
+            baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s, self.continued())
             timings["pose"] = _lap(clock)
         yield 0.2
         if request.use_foot_locking and self.retarget is None:

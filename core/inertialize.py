@@ -75,12 +75,15 @@ class PoseSpace:
         return g[:k], w, v
 
 
-def inertialized_pose(db, rows, transitions, halflife_s, velocity_weight=1.0):
+def inertialized_pose(db, rows, transitions, halflife_s, velocity_weight=1.0, start=None):
     """Local rotations (T, B, 4), root bone relative position (T, 3) and rotation (T, 4).
 
     rows: (T,) database rows per frame; transitions: frames where rows jump.
     velocity_weight: share of the velocity difference at a jump the offset carries
     (1: Holden's inertialization, continuous velocity; 0: the offset starts flat).
+    start: the pose the character already has at frame 0 (animation before the bake), as
+    (root-relative rotations (B, 4), their angular velocities (B, 3) rad/s, the root bone's
+    relative position (3,) and velocity (3,) m/s): frame 0 starts from it, as a jump does.
     """
     rows = np.asarray(rows)
     count = len(rows)
@@ -93,6 +96,11 @@ def inertialized_pose(db, rows, transitions, halflife_s, velocity_weight=1.0):
     starts = [t for t in sorted(set(transitions)) if 0 < t < count]
     bounds = [0] + starts + [count]
     off = (np.zeros(rot.shape[1:-1] + (3,)), np.zeros(rot.shape[1:-1] + (3,)), np.zeros(3), np.zeros(3))
+    if start is not None and count:
+        first_g, first_w, first_v = space.velocities(rows[:1])
+        off = (quat.to_scaled_angle_axis(quat.abs(quat.mul(start[0], quat.inv(first_g[0])))),
+               velocity_weight * (start[1] - first_w[0]), start[2] - db.bone0_position[rows[0]],
+               velocity_weight * (start[3] - first_v[0]))
     # Everything the jumps need, in one batch: the frame each jump leaves for (source)
     # and the frame it lands on (destination).
     jumps = np.array(starts, dtype=int)

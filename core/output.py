@@ -56,9 +56,10 @@ def world_positions(skeleton, matrix_world, rotations, root_location):
     return fk.to_world(matrix_world, grot, gpos)
 
 
-def assemble(db, sim, skeleton, matrix_world, halflife_s):
-    """BakedMotion at the database rate for the target skeleton (same bone order as db)."""
-    local, rel_pos, rel_rot = inertialized_pose(db, sim.rows, sim.transitions, halflife_s)
+def assemble(db, sim, skeleton, matrix_world, halflife_s, start=None):
+    """BakedMotion at the database rate for the target skeleton (same bone order as db);
+    start: the pose it continues from (core.inertialize.inertialized_pose), or None."""
+    local, rel_pos, rel_rot = inertialized_pose(db, sim.rows, sim.transitions, halflife_s, start=start)
     pos, rot = root_bone_world(sim.root_position, sim.root_heading, rel_pos, rel_rot)
     rotations, location = target_channels(skeleton, matrix_world, local, pos, rot)
     world_rot, positions = world_positions(skeleton, matrix_world, rotations, location)

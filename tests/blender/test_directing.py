@@ -323,3 +323,42 @@ def test_the_live_handler_goes_with_unregister(addon):
     finally:
         addon.register()
     assert addon.operators.live.on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
+
+
+def action_keys_before(action, frame):
+    """{(data path, index): [(frame, value), ...]} of an action's keys before `frame`."""
+    out = {}
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                for fc in bag.fcurves:
+                    out[fc.data_path, fc.array_index] = [tuple(k.co) for k in fc.keyframe_points if k.co[0] < frame]
+    return out
+
+
+def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, world):
+    target, db, (action, slot) = world
+    settings = bpy.context.scene.motion_matching
+    walker = harness.make_character("Walker", clip="Male2_B3_Walk.bvh")      # walking from frame 1
+    walk = walker.animation_data.action
+    settings.frame_start, settings.use_foot_locking = 40, False
+    try:
+        position, heading = harness.character_start(addon, walker)
+        x = np.linspace(0.0, 8.0, 161)
+        harness.make_path(addon, path_suite.place(np.c_[x, np.zeros_like(x)], position, heading), None)
+        before = action_keys_before(walk, 40)
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = walker.animation_data.action
+        assert action_keys_before(baked, 40) == before                    # keys before Frame Start as they were
+        result = addon.bridge.bake.result_for(baked.name)
+        assert db.gait[result.simulation.rows[0]] == addon.core.gait.WALK   # walks on, no standing start
+        heads, _ = harness.read_back(walker, baked, db.bone_names, [])
+        join = 40 - int(baked.frame_range[0])
+        accel = np.linalg.norm(np.diff(heads, 2, axis=0), axis=-1) * FPS ** 2     # (T - 2, B) m/s^2
+        # The join (inertialized from the walk's pose and velocity) is no rougher than the
+        # bake's own transitions after it.
+        assert accel[join - 3:join + 3].max() <= accel[join + 3:].max(), (accel[join - 3:join + 3].max(),
+                                                                         accel[join + 3:].max())
+    finally:
+        settings.frame_start, settings.use_foot_locking, settings.target = 1, True, target
+        bpy.data.objects.remove(walker)

@@ -480,7 +480,11 @@ def test_batch_bake_reads_a_curve_from_a_blend(scene, tmp_path):
     assert settings.frame_start == 5 and settings.trajectory_mode == 'DIRECT' and settings.speed == pytest.approx(1.3)
     assert bpy.context.scene.render.fps == 30
     action = bpy.data.objects["Character"].animation_data.action
-    assert action.frame_range[0] == 5
+    # baked from frame 5 on; the copied clip's keys before Frame Start stay (the bake continues them)
+    hips = next(fc for fc in action.layers[0].strips[0].channelbags[0].fcurves
+                if fc.data_path == 'pose.bones["Hips"].location' and fc.array_index == 0)
+    frames = [k.co[0] for k in hips.keyframe_points]
+    assert action.frame_range[0] == 1 and frames[:5] == [1.0, 2.0, 3.0, 4.0, 5.0]
 
 
 def test_batch_path_file_formats(tmp_path):
