@@ -470,6 +470,8 @@ def write_report(report, output, figure_links):
                      "Not run (--quick)." if report["quick"] else "pace network not available")
     import bench_shot_review
     lines += [""] + bench_shot_review.report_lines(report.get("shot_review"))
+    import bench_directing
+    lines += [""] + bench_directing.report_lines(report.get("directing"))
     lines += ["", "## Figures", ""]
     for title, link in figure_links:
         lines.append(f"- [{title}]({link})")
@@ -661,6 +663,13 @@ def main(argv=None):
         report["shot_review"] = bench_shot_review.run(addon, harness, db, target, output, render_preview, log=log)
     except Exception as e:  # noqa: BLE001  (the report says what failed)
         report["shot_review"] = dict(error=f"{type(e).__name__}: {e}")
+
+    log("directing (issue 18) ...")
+    try:
+        import bench_directing
+        report["directing"] = bench_directing.run(addon, harness, db, target, output, log=log)
+    except Exception as e:  # noqa: BLE001  (the report says what failed)
+        report["directing"] = dict(error=f"{type(e).__name__}: {e}")
 
     # Training needs PyTorch, not the shipped network: tried even when PACE bakes were not
     # possible (after the bakes, so that they used the shipped network).
