@@ -339,13 +339,26 @@ class BakeJob:
         self.timings_s["prepare"] = time.perf_counter() - started
 
     def steps(self):
-        """Run the simulation; yields the fraction of the path done (for progress bars)."""
+        """Run the simulation; yields the fraction of the path done (for progress bars).
+        Where the clips could not keep a mark's facing target (facing_warnings) it runs
+        again with the path facing on those stretches, and says so."""
         started = time.perf_counter()
+        yield from self.simulate(self.request.marks)
+        failed = self.facing_warnings()
+        if failed:
+            numbers = {mark.number for mark, _ in failed}
+            marks = tuple(replace(m, facing_mode='PATH') if m.number in numbers else m for m in self.request.marks)
+            yield from self.simulate(marks)
+            self.warnings += [f"{text}; baked facing along the path there instead" for _, text in failed]
+        self.timings_s["simulate"] = time.perf_counter() - started
+
+    def simulate(self, marks):
+        """One simulation directed by `marks` into self.simulation (yields the fraction done)."""
         facing = PaceFacing(self.network.copy()) if self.network is not None else None
         position, heading, pose = self.start
         settings = replace(self.request.match, max_duration_s=self.max_duration_s)
-        if self.request.marks:           # timing, holds, gaits by their clips' tags, facings (core.marks)
-            settings, facing = core_marks.directed(settings, facing, self.request.marks, self.path, self.match_path,
+        if marks:                        # timing, holds, gaits by their clips' tags, facings (core.marks)
+            settings, facing = core_marks.directed(settings, facing, marks, self.path, self.match_path,
                                                    self.start[0])
         steps = matching.simulation_steps(self.db, search_index(self.db), self.match_path, position, heading, pose,
                                           settings, facing, record=self.request.record)
@@ -356,20 +369,18 @@ class BakeJob:
                 self.simulation = done.value
                 break
             yield fraction
-        self.timings_s["simulate"] = time.perf_counter() - started
-        self.warnings += self.facing_warnings()
 
     def facing_warnings(self):
-        """Messages for the target marks whose facing the clips could not keep (no such
-        sideways or backward motion): the mean error over the mark's stretch, in degrees."""
+        """[(mark, message)] for the target marks whose facing the clips could not keep (no
+        such sideways or backward motion): the mean error over the mark's stretch, in degrees."""
         sim, k = self.simulation, self.path.length / self.match_path.length
         position = self.start[0] + (sim.root_position - self.start[0]) * k      # world metres
         errors = core_marks.target_facing_errors_deg(np.asarray(sim.path_s) * k, position, sim.root_heading,
                                                      core_marks.target_segments(self.request.marks, self.path.length))
-        return [f"Mark {mark.number} faces '{mark.facing_target}' while travelling, but the clips kept it only "
-                f"within {error:.0f} deg on average (more than {core_marks.TARGET_FACING_LIMIT_DEG:.0f}): the "
-                f"database lacks such sideways or backward motion there" for mark, error in errors
-                if error > core_marks.TARGET_FACING_LIMIT_DEG]
+        return [(mark, f"Mark {mark.number} faces '{mark.facing_target}' while travelling, but the clips kept it only "
+                       f"within {error:.0f} deg on average (more than {core_marks.TARGET_FACING_LIMIT_DEG:.0f}): the "
+                       f"database lacks such sideways or backward motion there")
+                for mark, error in errors if error > core_marks.TARGET_FACING_LIMIT_DEG]
 
     def run(self):
         """The whole bake as a generator of the fraction done (0 to 1): the simulation

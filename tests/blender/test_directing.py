@@ -362,3 +362,24 @@ def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, 
     finally:
         settings.frame_start, settings.use_foot_locking, settings.target = 1, True, target
         bpy.data.objects.remove(walker)
+
+
+def test_a_facing_target_the_clips_cannot_keep_falls_back_to_the_path_and_says_so(addon, world, monkeypatch):
+    target, db, (action, slot) = world
+    ob = straight_path(addon, target, 10.0)
+    position, heading = harness.character_start(addon, target)
+    car = bpy.data.objects.new("Car", None)
+    bpy.context.scene.collection.objects.link(car)
+    car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)
+    monkeypatch.setattr(addon.core.marks, "TARGET_FACING_LIMIT_DEG", 0.5)    # no clips could keep it
+    try:
+        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+        request = addon.bridge.request.from_scene(bpy.context.scene)
+        result = addon.bridge.bake.bake(request.but(write_action=False))
+        assert any("faces 'Car'" in w and "baked facing along the path there instead" in w for w in result.warnings)
+        sim = result.simulation
+        inside = (sim.path_s >= 2.0) & (sim.path_s < 8.0)
+        error = np.degrees(np.abs(wrap(sim.root_heading[inside] - heading)))
+        assert error.mean() <= FACING_DEG, error.mean()                     # along the path, not at the car
+    finally:
+        bpy.data.objects.remove(car)
