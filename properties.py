@@ -109,6 +109,8 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
     result_foot_sliding: FloatProperty(name="Foot Sliding", default=0.0, unit='VELOCITY')
     result_transitions_per_second: FloatProperty(name="Transitions per Second", default=0.0)
     result_end_distance: FloatProperty(name="End Distance", default=0.0, unit='LENGTH')
+    result_facing_fell_back: StringProperty(name="Facing Fell Back", default="",
+                                            description="Marks whose facing target the clips could not keep")
     result_arrived: BoolProperty(name="Arrived", default=False,
                                  description="The last bake reached the end of the path")
     result_end_reason: StringProperty(name="End Reason", default="",

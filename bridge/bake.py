@@ -345,6 +345,7 @@ class BakeJob:
         started = time.perf_counter()
         yield from self.simulate(self.request.marks)
         failed = self.facing_warnings()
+        self.facing_fell_back = ", ".join(f"mark {mark.number}" for mark, _ in failed)
         if failed:
             numbers = {mark.number for mark, _ in failed}
             marks = tuple(replace(m, facing_mode='PATH') if m.number in numbers else m for m in self.request.marks)
@@ -507,6 +508,7 @@ class BakeJob:
         figures["end_reason"] = sim.end_reason
         figures["max_duration_s"] = float(sim.max_duration_s)
         figures["stall_recoveries"] = int(sim.stall_recoveries)
+        figures["facing_fell_back"] = getattr(self, "facing_fell_back", "")    # marks baked facing the path
         figures["frames"] = len(sim.rows)
         return figures
 

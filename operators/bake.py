@@ -27,6 +27,7 @@ def store_results(settings, result):
     settings.result_foot_sliding = figures["foot_sliding_m_s"]
     settings.result_transitions_per_second = figures["transitions_per_s"]
     settings.result_end_distance = figures["end_distance_m"]
+    settings.result_facing_fell_back = figures.get("facing_fell_back", "")
     settings.result_arrived = figures["arrived"]
     settings.result_end_reason = figures["end_reason"]
 

@@ -160,7 +160,9 @@ def result_rows(scene):
         ("End Distance", f"{s.result_end_distance:.2f} m"),
     ] + ([("Arrived", "yes" if s.result_arrived else
            f"no: {END_REASON_LABELS.get(s.result_end_reason, 'stopped before the end')}")]
-         if s.result_end_reason else [])       # (none for a bake saved before the row existed)
+         if s.result_end_reason else []) + (      # (none for a bake saved before the row existed)
+        [("Facing", f"along the path at {s.result_facing_fell_back}: the clips could not keep its target")]
+        if s.result_facing_fell_back else [])
 
 
 END_REASON_LABELS = {'cap': "stopped at the Max Length cap", 'walked_past_end': "walked past the end",

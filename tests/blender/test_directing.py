@@ -383,3 +383,21 @@ def test_a_facing_target_the_clips_cannot_keep_falls_back_to_the_path_and_says_s
         assert error.mean() <= FACING_DEG, error.mean()                     # along the path, not at the car
     finally:
         bpy.data.objects.remove(car)
+
+
+def test_the_results_panel_says_where_the_facing_fell_back(addon, world, monkeypatch):
+    target, db, (action, slot) = world
+    ob = straight_path(addon, target, 10.0)
+    position, heading = harness.character_start(addon, target)
+    car = bpy.data.objects.new("Car", None)
+    bpy.context.scene.collection.objects.link(car)
+    car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)
+    monkeypatch.setattr(addon.core.marks, "TARGET_FACING_LIMIT_DEG", 0.5)
+    try:
+        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        rows = dict(addon.panels.main.result_rows(bpy.context.scene))
+        assert rows["Facing"].startswith("along the path at mark 1")
+    finally:
+        target.animation_data.action, target.animation_data.action_slot = action, slot
+        bpy.data.objects.remove(car)
