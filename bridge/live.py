@@ -2,8 +2,8 @@
 """Live re-bake: the scene is baked again whenever what the bake reads changed (the
 stroke, the marks, the settings, the target), replacing only the previous live result.
 
-operators/live.py calls `rebake_if_changed` from a depsgraph handler while
-scene.motion_matching.live is on. A live bake starts from the pose the target had before
+operators/live.py calls `rebake_if_changed` from a depsgraph handler (after the changes
+settle, in the UI) while scene.motion_matching.live is on. A live bake starts from the pose the target had before
 the first live bake (the action it had then, kept with a fake user, as every bake keeps
 it), and removes the action the previous live bake made; an action the user made or
 assigned is never removed (only actions marked LIVE_MARK are).
@@ -34,6 +34,11 @@ def signature(scene):
         return None
     return (path_key, s.target.name, s.frame_start, s.direction_mode, s.trajectory_mode, s.use_foot_locking,
             request.match_settings(s), request.bone_map(s))
+
+
+def last_signature():
+    """The signature of the last live bake (None before the first)."""
+    return _state["key"]
 
 
 def status():
