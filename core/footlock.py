@@ -33,26 +33,39 @@ def leg_chain(skeleton, roles, side):
     return upleg, knee, foot, toe
 
 
-def planted_height_offsets(db):
-    """(C,) metres to take off each clip's toe heights (db.toe_height) so that its planted
-    toes (median over its contact frames) stand as high as in the captured stand (the
-    clips that stand over STAND_CLIP_FRACTION of their frames; core.gait): every clip's
-    floor is estimated from its own toes, and a walk's estimate lies lower than its
-    planted toes. Zeros when the database has no standing clip."""
+def _stand_planted_heights(db):
+    """(C,) median planted toe height (db.toe_height over db.contacts) of each clip, and the
+    planted toe heights of the captured stands (the clips standing over STAND_CLIP_FRACTION
+    of their frames; core.gait) in one array (empty without any)."""
     from . import gait
     clips = len(db.clip_names)
     medians = np.zeros(clips)
-    standing = []
+    standing = [np.zeros(0)]
     for c in range(clips):
         rows = slice(db.clip_starts[c], db.clip_starts[c + 1])
         planted = db.toe_height[rows][db.contacts[rows]]
         medians[c] = np.median(planted) if planted.size else np.nan
         if np.mean(db.gait[rows] == gait.STAND) >= STAND_CLIP_FRACTION and planted.size:
             standing.append(planted)
-    if not standing:
-        return np.zeros(clips)
-    reference = float(np.median(np.concatenate(standing)))
-    return np.nan_to_num(medians - reference)
+    return medians, np.concatenate(standing)
+
+
+def stand_toe_height_m(db):
+    """How high (m) the captured stand's planted toe tips are above its floor (median of the
+    standing clips' planted toe heights), or None when the database has no standing clip."""
+    _, standing = _stand_planted_heights(db)
+    return float(np.median(standing)) if standing.size else None
+
+
+def planted_height_offsets(db):
+    """(C,) metres to take off each clip's toe heights (db.toe_height) so that its planted
+    toes (median over its contact frames) stand as high as in the captured stand
+    (stand_toe_height_m): every clip's floor is estimated from its own toes, and a walk's
+    estimate lies lower than its planted toes. Zeros when the database has no standing clip."""
+    medians, standing = _stand_planted_heights(db)
+    if not standing.size:
+        return np.zeros(len(medians))
+    return np.nan_to_num(medians - float(np.median(standing)))
 
 
 def _reach_m(gpos, upleg, knee, foot):

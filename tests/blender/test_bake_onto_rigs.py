@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import goals, harness, path_suite
+from benchmarks import goals, harness, path_suite, shot_review
 from conftest import scene_snapshot
 
 FPS = goals.FPS
@@ -146,9 +146,12 @@ def test_a_bake_onto_a_rigify_rig_follows_the_path_on_its_deformation_bones(addo
     # Feet: planted toe tips do not slide, stand on the floor, never sink.
     sliding = metrics.foot_sliding(tips, FPS)
     assert sliding <= 0.05, sliding
-    grounded = np.mean(tips[moving, :, 2] < 0.025)
+    # (Measured from where the rig's toe tips stand in its rest pose, its feet on the floor.)
+    floor = float(r.reference_toe_height.mean())
+    floor = floor if 0.0 <= floor <= addon.core.retarget.STANDS_ON_FLOOR_BELOW_M else 0.0
+    grounded = np.mean(tips[moving, :, 2] < floor + 0.025)
     assert grounded > 0.25, grounded
-    assert tips[..., 2].min() > -0.01, tips[..., 2].min()
+    assert tips[..., 2].min() > floor - 0.01, tips[..., 2].min()
     # Knees bend forward: each knee ahead of its hip-to-ankle line, in the body's facing.
     across = heads["right_thigh"][:, :2] - heads["left_thigh"][:, :2]
     forward = np.stack([-across[:, 1], across[:, 0]], axis=1) / np.linalg.norm(across, axis=1, keepdims=True)
@@ -158,6 +161,32 @@ def test_a_bake_onto_a_rigify_rig_follows_the_path_on_its_deformation_bones(addo
         assert ahead.mean() > 0.01 and np.percentile(ahead, 5) > -0.01, (side, ahead.mean(), ahead.min())
     sheet = {"path_error_mean_m": error[skip:].mean(), "sliding_m_s": sliding, "grounded": grounded}
     print(kind, sheet)
+
+
+def test_a_rigify_rig_stands_on_the_floor_as_its_reference_pose_does(addon, world):
+    """Standing (a drawn 2 s pause), the target's toe tips are as high as in its own reference
+    pose (within 1 cm), as the capture's stand on its floor: the contact height comes from
+    the data (core.retarget.Retargeter.plant_feet), whatever the toe bones' height above the
+    soles of either skeleton (Rigify's lie 1.7 cm up, the capture's 0.3 cm)."""
+    db = world
+    ob, *_ = bake_onto(addon, db, "rigify")
+    ob.animation_data.action = None                 # stood at its rest, as at the first bake
+    position, heading, r = start_of(addon, db, ob)
+    points, times = path_suite.SHOT_REVIEW["stop_and_go"]()
+    harness.make_path(addon, path_suite.place(points, position, heading), times)
+    bpy.context.scene.motion_matching.target = ob
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    deform = DEFORM["rigify"]
+    heads, tips = harness.read_back(ob, ob.animation_data.action, [deform["hips"]],
+                                    [deform["left_toe"], deform["right_toe"]])
+    standing = shot_review.standing_height(tips, heads[:, 0], FPS)
+    assert standing is not None
+    # Where its toe tips stand in its rest pose (its feet on the floor at z = 0 there).
+    reference = float(np.mean([(ob.matrix_world @ ob.data.bones[deform[f"{side}_toe"]].tail_local).z
+                               for side in ("left", "right")]))
+    assert 0.01 < reference < 0.03, reference
+    assert abs(standing - reference) <= 0.01, (standing, reference)
+    assert tips[..., 2].min() > reference - 0.01, tips[..., 2].min()      # never into the floor
 
 
 def test_only_mapped_bones_are_keyed_in_a_new_slotted_action(addon, world, metarig_bake):
