@@ -401,3 +401,14 @@ def test_the_results_panel_says_where_the_facing_fell_back(addon, world, monkeyp
     finally:
         target.animation_data.action, target.animation_data.action_slot = action, slot
         bpy.data.objects.remove(car)
+
+
+def test_the_overlay_draws_the_marks_with_their_numbers_and_frames(addon, world):
+    target, db, _ = world
+    ob = straight_path(addon, target, 10.0)
+    add_marks(ob, [(2.0, dict(frame=60)), (6.0, dict(hold=1.5, gait='RUN'))])
+    geometry = addon.panels.overlay.overlay_geometry(bpy.context.scene)
+    path, _ = addon.bridge.preview.cached_path(bpy.context.scene)
+    assert geometry["marks"].shape == (2, 3) and geometry["marks"].dtype == np.float32
+    assert np.allclose(geometry["marks"][:, :2], path.position_at(np.array([2.0, 6.0])), atol=1e-5)
+    assert geometry["mark_labels"] == ["1  f60", "2  hold 1.5 s  run"]
