@@ -228,9 +228,10 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         """Row ranges ((start, stop), ...) played max_plays_in_window times in the window."""
         if settings.repetition_cost <= 0.0 or settings.max_plays_in_window <= 0 or not rows:
             return ()
-        recent = np.asarray(rows[max(0, int(np.floor(frame - repetition_frames)) + 1):])
-        played, counts = np.unique(recent, return_counts=True)
-        over = played[counts >= settings.max_plays_in_window]
+        # The window's slice of the played-rows array: per-search work does not grow with the bake.
+        recent = played[max(0, int(np.floor(frame - repetition_frames)) + 1):len(rows)]
+        seen, counts = np.unique(recent, return_counts=True)
+        over = seen[counts >= settings.max_plays_in_window]
         if not len(over):
             return ()
         gaps = np.flatnonzero(np.diff(over) > 1)

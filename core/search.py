@@ -17,11 +17,13 @@ Exact methods, which return the same frame for every query:
   instead (``box_order='time'``, kept for comparison); on a database of many similar takes
   (a capture's repeats, the tiled benchmark database) time boxes overlap each other and
   prune little, the k-d cells hold the similar poses of every take together. The lower
-  bounds of all large boxes are computed at once (vectorised); the small boxes of the 8
-  most promising large boxes give a first best (their 8 lowest-bound small boxes are
-  scanned); every large box whose bound can still beat it adds its small boxes; then the
-  small boxes are scanned in ascending lower-bound order, in growing batches, until the best
-  cost is below the next lower bound. Large boxes leave out the dims in which they span
+  bounds of all large boxes are computed at once (vectorised) and sorted; the small boxes
+  of the SEED_LARGE_BOXES most promising large boxes are queued by ascending bound and
+  scanned in growing batches (the first FIRST_SCAN_BOXES give a first best), until the
+  best cost is below the next lower bound; a large box whose bound can still beat the best
+  adds its small boxes to the queue. A search is a few dozen NumPy calls whatever the
+  database's size (no Python loop over boxes or ranges but the exclusions' slices), so
+  their fixed cost, not the rows scanned, dominates. Large boxes leave out the dims in which they span
   more than LOOSE_EXTENT_STDS standard deviations: those add almost nothing to the bound,
   and a bound over fewer dims is still a lower bound.
 - ``'kdtree'``: scipy.spatial.cKDTree, the k nearest grown until a valid one is certain.
@@ -47,18 +49,17 @@ its lower bound (still a lower bound: no row of the box costs less), and re-cost
 scan with both parts; the brute scan ranks by distance plus cost. So every method returns
 the row that a full scan of distance + cost returns, without an O(N) pass per query.
 
-A query marks excluded rows and sparse costs in a buffer: one query at a time per index.
+A query marks excluded rows and sparse costs in a buffer (the boxes: the RowCost's cost per
+box position, restored after the search): one query at a time per index.
 """
-
-import copy
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 SMALL_BOX_FRAMES = 16      # rows per small box
 LARGE_BOX_FRAMES = 256     # rows per large box (a multiple of the small)
-SEED_LARGE_BOXES = 8        # large boxes with the lowest bounds, searched first for a good best
-FIRST_SCAN_BOXES = 8        # small boxes scanned for that first best; later batches grow 2x, 8x, ...
+SEED_LARGE_BOXES = 16       # large boxes with the lowest bounds, searched first for a good best
+FIRST_SCAN_BOXES = 16       # small boxes scanned for that first best; later batches grow 2x, 8x, ...
 LOOSE_EXTENT_STDS = 2.0     # large-box bounds skip dims whose boxes span more (they prune nothing)
 AUTO_BRUTE_MAX_ROWS = 16_000  # 'auto': brute up to this many candidate rows, boxes above (module docstring)
 METHODS = ("auto", "brute", "boxes", "kdtree")
@@ -120,11 +121,11 @@ def box_lower_bound(query, centre, half, axis=-1):
     return np.einsum("i...,i...->...", t, t)
 
 
-def _smallest(values, k):
-    """Indices of the k smallest values (all of them if there are no more than k)."""
-    if len(values) <= k:
-        return np.arange(len(values))
-    return np.argpartition(values, k)[:k]
+def _merged(bound, ids, more_bound, more_ids):
+    """(bound, ids) and (more_bound, more_ids) together, ascending by bound."""
+    bound = np.concatenate([bound, more_bound])
+    order = bound.argsort()
+    return bound[order], np.concatenate([ids, more_ids])[order]
 
 
 def kd_order(points, small, large):
@@ -155,46 +156,59 @@ def kd_order(points, small, large):
 class RowCost:
     """A non-negative cost per frame added to the matching cost, prepared for one index.
 
-    Made by SearchIndex.row_cost (O(N) once); `plus` adds sparse costs on a few frames
-    (O(K), per query). A frame costs float32(dense[frame] + sparse[frame]).
+    Made by SearchIndex.row_cost (O(N) once); `plus` adds one sparse cost on a few frames
+    (O(1) per query: the frames are only referenced). A frame costs
+    float32(dense[frame] + sparse_cost) on the sparse frames, dense[frame] elsewhere.
+
+    'boxes': the cost per box position (`scan`, the search's own layout) is a buffer that
+    each search writes its sparse costs and exclusions into and restores from `pristine`
+    afterwards, so a RowCost (and the RowCosts `plus` made of it) serve one search at a time.
     """
 
-    def __init__(self, index, per_frame, compact, boxed=None, small_min=None, large_min=None,
-                 sparse_frames=None, sparse_costs=None):
+    def __init__(self, index, per_frame, compact, scan=None, small_min=None, large_min=None):
         self.index = index
         self.per_frame = per_frame          # (N,) float32 dense cost per frame
         self.compact = compact              # (M,) float32 dense cost per candidate row
         self.compact_max = float(compact.max(initial=0.0))
-        self.boxed = boxed                  # (S, small) float32 per small box ('boxes'; 0 on padding)
+        # 'boxes': (P + 1,) float32 per box position (+inf on padding; the last: a scratch slot
+        # that frames without a candidate row map to), its pristine copy, and the minima.
+        self.scan = scan
+        self.pristine = None if scan is None else scan.copy()
         self.small_min = small_min          # (L, per_large) float32 minimum per small box, or None
         self.large_min = large_min          # (L,) float32 minimum per large box, or None
-        self.sparse_frames = np.zeros(0, np.int64) if sparse_frames is None else sparse_frames  # (K,)
-        self.sparse_costs = np.zeros(0, np.float32) if sparse_costs is None else sparse_costs   # (K,) float32
+        self.sparse_frames = np.zeros(0, np.int64)   # (K,) frames with the sparse cost
+        self.sparse_cost = np.float32(0.0)
         self.sparse_max = 0.0
         self._shared = {}                   # per dense part: 'brute_base', row norms + compact
+
+    @property
+    def sparse_costs(self):
+        """(K,) float32 sparse cost of each of sparse_frames."""
+        return np.full(len(self.sparse_frames), self.sparse_cost, np.float32)
 
     def plus(self, frames, cost):
         """This cost with `cost` (scalar >= 0) added once on each of frames (K,) (repeats count once)."""
         if len(self.sparse_frames):
             raise ValueError("plus() applies to a RowCost without sparse costs")
-        out = copy.copy(self)               # shares the dense part, its box minima and _shared
+        out = object.__new__(RowCost)       # shares the dense part, its box minima and _shared
+        out.__dict__.update(self.__dict__)
         # Unsorted, repeats kept: the searches only ever assign a frame's cost (a repeat
         # assigns the same value again), so a repeat counts once.
         out.sparse_frames = np.asarray(frames, np.int64).ravel()
-        out.sparse_costs = np.full(len(out.sparse_frames), cost, np.float32)
-        out.sparse_max = float(np.float32(cost))
+        out.sparse_cost = np.float32(cost)
+        out.sparse_max = float(out.sparse_cost)
         return out
 
     def at(self, frame):
         """The cost (float) of one frame, as the search adds it."""
-        hit = np.flatnonzero(self.sparse_frames == frame)
-        extra = self.sparse_costs[hit[0]] if len(hit) else np.float32(0.0)
-        return float(self.per_frame[frame] + extra)
+        if len(self.sparse_frames) and (self.sparse_frames == frame).any():
+            return float(self.per_frame[frame] + self.sparse_cost)
+        return float(self.per_frame[frame])
 
     def dense(self):
         """(N,) float32 cost per frame, both parts (for checks and the brute reference)."""
         out = self.per_frame.copy()
-        out[self.sparse_frames] = self.per_frame[self.sparse_frames] + self.sparse_costs
+        out[self.sparse_frames] = self.per_frame[self.sparse_frames] + self.sparse_cost
         return out
 
 
@@ -263,16 +277,19 @@ class SearchIndex:
         rows[:m] = self.rows[self._order]
         rows_pca = np.zeros((padded, d))
         rows_pca[:m] = pca[self._order]
+        # Frame -> box position; frames without a candidate row -> the scratch slot `padded`.
+        self._frame_position = np.full(self.num_frames, padded, np.int64)
+        self._frame_position[self.frames] = self._position
 
         self._small = small_frames
         self._rows_boxed = rows.reshape(-1, small_frames, d)              # (S, small, D)
-        # 0 for candidate rows, +inf for padding; excluded ranges are set to +inf per query.
-        self._penalty = np.where(valid, 0.0, np.inf).astype(np.float32)
-        self._penalty_boxed = self._penalty.reshape(-1, small_frames)     # (S, small)
+        self._padded = padded
+        self._zero_cost = None                                            # RowCost of zeros, made when needed
 
         centre, half = box_extents(rows_pca, valid, small_frames)
         self._small_centre = centre.reshape(-1, per_large, d)             # (L, per_large, D)
         self._small_half = half.reshape(-1, per_large, d)
+        self._zeros = np.zeros(d, np.float32)          # max(t, 0) against an array: numpy's fast loop
         self._small_ids = np.arange(len(centre)).reshape(-1, per_large)   # (L, per_large)
 
         centre, half = box_extents(rows_pca, valid, large_frames)
@@ -295,18 +312,23 @@ class SearchIndex:
         """RowCost of cost_per_frame (N,) >= 0 for this index (prepared once, O(N))."""
         per_frame = np.ascontiguousarray(cost_per_frame, dtype=np.float32).reshape(self.num_frames)
         compact = per_frame[self.frames]
-        boxed = small_min = large_min = None
+        scan = small_min = large_min = None
         if self.method == "boxes":
-            padded = np.zeros(self._penalty.shape, np.float32)
-            padded[:len(compact)] = compact[self._order]
-            boxed = padded.reshape(-1, self._small)
-            # Padding rows (cost 0) are never returned (penalty +inf), so leave them out of the minima.
-            valid = (np.arange(len(padded)) < len(compact)).reshape(boxed.shape)
-            small_min = np.where(valid, boxed, np.inf).min(axis=1)
-            small_min = np.where(np.isfinite(small_min), small_min, 0.0).astype(np.float32)
+            m = len(compact)
+            scan = np.full(self._padded + 1, np.inf, np.float32)   # padding: never returned
+            scan[:m] = compact[self._order]
+            scan[-1] = 0.0                                           # the scratch slot
+            boxed = scan[:m]
+            # The minima over the candidate rows of each box (a box without any: 0).
+            small_min = np.zeros(len(self._small_ids.ravel()), np.float32)
+            full, rest = divmod(m, self._small)
+            if full:
+                small_min[:full] = boxed[:full * self._small].reshape(full, self._small).min(axis=1)
+            if rest:
+                small_min[full] = boxed[full * self._small:].min()
             small_min = small_min.reshape(self._small_ids.shape)
             large_min = small_min.min(axis=1)
-        return RowCost(self, per_frame, compact, boxed, small_min, large_min)
+        return RowCost(self, per_frame, compact, scan, small_min, large_min)
 
     def nearest(self, query, exclude=(), row_cost=None):
         """Best frame for query (D,): (frame index int, cost float), or (-1, inf).
@@ -320,31 +342,30 @@ class SearchIndex:
         query = np.asarray(query, dtype=np.float32).reshape(self.num_features)
         if len(self.frames) == 0:
             return -1, float("inf")
-        ranges = self._compact_ranges(exclude)
         if row_cost is not None and not isinstance(row_cost, RowCost):
             row_cost = self.row_cost(row_cost)
         if row_cost is not None and row_cost.index is not self:
             raise ValueError("row_cost was prepared for another SearchIndex")
         if self.method == "boxes":
-            row, cost = self._nearest_boxes(query, ranges, row_cost)
+            row, cost = self._nearest_boxes(query, exclude, row_cost)
         elif self.method == "brute" or row_cost is not None:
-            row, cost = self._nearest_brute(query, ranges, row_cost)
+            row, cost = self._nearest_brute(query, self._compact_ranges(exclude), row_cost)
         else:
-            row, cost = self._nearest_kdtree(query, ranges)
+            row, cost = self._nearest_kdtree(query, self._compact_ranges(exclude))
         if row < 0 or not np.isfinite(cost):
             return -1, float("inf")
         return int(self.frames[row]), float(cost)
 
     def _sparse_rows(self, row_cost):
-        """Compact rows (K',) and costs (K',) of row_cost's sparse part on candidate rows."""
+        """Compact rows (K',) of row_cost's sparse part on candidate rows, and its cost (float32)."""
         frames = row_cost.sparse_frames
         if not len(frames):
-            return frames, row_cost.sparse_costs
+            return frames, row_cost.sparse_cost
         rows = self._compact_of[frames]
         ok = rows >= 0
         if ok.all():
-            return rows, row_cost.sparse_costs
-        return rows[ok], row_cost.sparse_costs[ok]
+            return rows, row_cost.sparse_cost
+        return rows[ok], row_cost.sparse_cost
 
     def _compact_ranges(self, exclude):
         """Frame ranges -> non-empty ranges of compact rows [(lo, hi), ...]."""
@@ -398,82 +419,101 @@ class SearchIndex:
 
     # -- bounding boxes ----------------------------------------------------------------
 
-    def _nearest_boxes(self, query, ranges, row_cost=None):
-        marked = [self._position[lo:hi] for lo, hi in ranges]
-        sparse = ()
-        if row_cost is not None:
-            sparse_rows, sparse_costs = self._sparse_rows(row_cost)
-            sparse = self._position[sparse_rows]
-            self._penalty[sparse] = sparse_costs
-        for positions in marked:
-            self._penalty[positions] = np.inf
+    def _nearest_boxes(self, query, exclude, row_cost=None):
+        # The cost per box position (its scan buffer) takes this search's sparse costs and
+        # +inf on the excluded frames (frames without a candidate row write the scratch
+        # slot), restored afterwards: the scan then reads one array.
+        cost = row_cost
+        if cost is None:
+            if self._zero_cost is None:
+                self._zero_cost = self.row_cost(np.zeros(self.num_frames, np.float32))
+            cost = self._zero_cost
+        scan, pristine, position = cost.scan, cost.pristine, self._frame_position
+        sparse = len(cost.sparse_frames)
+        touched = [position[cost.sparse_frames]] if sparse else []
+        touched += [position[max(start, 0):max(stop, 0)] for start, stop in exclude]
+        if not touched:
+            return self._search_boxes(query, cost)
+        touched = touched[0] if len(touched) == 1 else np.concatenate(touched)
         try:
-            return self._search_boxes(query, row_cost)
+            if sparse:
+                where = touched[:sparse]
+                scan[where] = pristine[where] + cost.sparse_cost
+            scan[touched[sparse:]] = np.inf       # after the sparse costs: exclusion wins
+            return self._search_boxes(query, cost)
         finally:
-            for positions in marked:
-                self._penalty[positions] = 0.0
-            if len(sparse):
-                self._penalty[sparse] = 0.0
+            scan[touched] = pristine[touched]
 
-    def _search_boxes(self, query, row_cost=None):
-        rotated = (query.astype(np.float64) @ self._basis).astype(np.float32)
-        large_bound = box_lower_bound(rotated[self._large_dims, None],
-                                      self._large_centre, self._large_half, axis=0)
-        small_min = None
-        self._scan_cost = None
-        if row_cost is not None:
-            # No row of a box costs less than the box's minimum row cost: bound + that minimum
-            # is still a lower bound. (The sparse costs, >= 0, are left out of the bounds.)
-            large_bound += row_cost.large_min
-            small_min = row_cost.small_min
-            self._scan_cost = row_cost.boxed
+    def _search_boxes(self, query, cost):
+        rotated = np.dot(query, self._basis).astype(np.float32)     # float64 rotation, as the boxes
+        t = self._large_centre - rotated[self._large_dims, None]
+        np.abs(t, out=t)
+        t -= self._large_half
+        np.maximum(t, self._zeros[:1, None], out=t)
+        large_bound = np.einsum("ij,ij->j", t, t)
+        # No row of a box costs less than the box's minimum row cost: bound + that minimum
+        # is still a lower bound. (The sparse costs, >= 0, are left out of the bounds.)
+        large_bound += cost.large_min
+        large_order = large_bound.argsort()
+        large_bound = large_bound[large_order]
+        scan = cost.scan[:-1].reshape(self._rows_boxed.shape[:2])
+        # The small boxes of the most promising large boxes, by ascending bound; their first
+        # FIRST_SCAN_BOXES give a first best, which prunes most other large boxes. Then in
+        # growing batches until the best cost is below the next lower bound; whenever a
+        # large box not yet opened could still beat the best, its small boxes join the
+        # queue (it is sorted again).
+        opened = min(SEED_LARGE_BOXES, len(large_order))
+        bound, small = self._small_bounds(rotated, large_order[:opened], cost.small_min)
         best_cost, best_row = np.inf, -1
-        # A first good best from the most promising small boxes of the most promising
-        # large boxes; it prunes most of the other large boxes.
-        seeds = _smallest(large_bound, SEED_LARGE_BOXES)
-        small, bound = self._small_bounds(rotated, seeds, small_min)
-        first = _smallest(bound, FIRST_SCAN_BOXES)
-        best_cost, best_row = self._scan(query, np.sort(small[first]), best_cost, best_row)
-        bound[first] = np.inf
-        large_bound[seeds] = np.inf
-        rest = np.flatnonzero(large_bound <= best_cost * BOUND_SLACK)
-        if len(rest):
-            more_small, more_bound = self._small_bounds(rotated, rest, small_min)
-            small = np.concatenate([small, more_small])
-            bound = np.concatenate([bound, more_bound])
-        # Then every small box that may still hold a better row, in ascending bound order.
-        keep = bound <= best_cost * BOUND_SLACK
-        small, bound = small[keep], bound[keep]
-        order = np.argsort(bound)
-        small, bound = small[order], bound[order]
-        start, batch = 0, 2 * FIRST_SCAN_BOXES
-        while start < len(small) and bound[start] <= best_cost * BOUND_SLACK:
-            stop = start + int(np.searchsorted(bound[start:start + batch],
-                                               best_cost * BOUND_SLACK, side="right"))
-            best_cost, best_row = self._scan(query, np.sort(small[start:stop]), best_cost, best_row)
-            start, batch = stop, batch * 4
-        return best_row, best_cost
+        start, batch = 0, FIRST_SCAN_BOXES
+        while True:
+            limit = best_cost * BOUND_SLACK
+            if opened < len(large_order) and large_bound[opened] <= limit and \
+                    (best_row >= 0 or start >= len(small)):
+                more = int(large_bound.searchsorted(limit, side="right"))
+                new_bound, new_small = self._small_bounds(rotated, large_order[opened:more], cost.small_min,
+                                                          sort=False)
+                bound, small = _merged(bound[start:], small[start:], new_bound, new_small)
+                start, opened = 0, more
+            if start >= len(small) or bound[start] > limit:
+                return best_row, best_cost
+            stop = start + int(bound[start:start + batch].searchsorted(limit, side="right"))
+            best_cost, best_row = self._scan(query, small[start:stop], scan, best_cost, best_row)
+            start, batch = stop, (2 * batch if batch == FIRST_SCAN_BOXES else 4 * batch)
 
-    def _small_bounds(self, query, large, small_min=None):
-        """Ids (K * per_large,) and lower bounds of the small boxes of large boxes (K,)."""
-        bound = box_lower_bound(query, self._small_centre[large], self._small_half[large])
-        if small_min is not None:
-            bound += small_min[large]
-        return self._small_ids[large].ravel(), bound.ravel()
+    def _small_bounds(self, rotated, large, small_min, sort=True):
+        """Lower bounds (K * per_large,) and ids of the small boxes of large boxes (K,),
+        ascending by bound when `sort`."""
+        t = self._small_centre[large]                             # (K, per_large, D), then in place
+        t -= rotated
+        np.abs(t, out=t)
+        t -= self._small_half[large]
+        np.maximum(t, self._zeros, out=t)
+        bound = np.einsum("...i,...i->...", t, t)
+        bound += small_min[large]
+        bound, small = bound.ravel(), self._small_ids[large].ravel()
+        if not sort:
+            return bound, small
+        order = bound.argsort()
+        return bound[order], small[order]
 
-    def _scan(self, query, small, best_cost, best_row):
-        """Best of the rows of small boxes `small` (K,) ascending, against (best_cost, best_row)."""
-        cost = squared_distance(self._rows_boxed[small], query)    # (K, small)
-        extra = self._penalty_boxed[small]
-        if self._scan_cost is not None:
-            extra = self._scan_cost[small] + extra
-        cost += extra
-        c = cost.min()
+    def _scan(self, query, small, scan, best_cost, best_row):
+        """Best of the rows of small boxes `small` (K,), with their costs `scan` (S, small)
+        (row cost, sparse cost, +inf where excluded), against (best_cost, best_row)."""
+        diff = self._rows_boxed[small]                             # (K, small, D), as squared_distance
+        diff -= query
+        cost = np.einsum("...i,...i->...", diff, diff)              # (K, small)
+        cost += scan[small]
+        i = int(cost.argmin())
+        c = cost.flat[i]
         if c <= best_cost:
             # Among rows of equal cost the lowest compact row (frame) wins, whatever the box order.
-            tied = np.flatnonzero(cost.ravel() == c)
-            positions = small[tied // self._small] * self._small + tied % self._small
-            row = int(self._order_padded[positions].min())
+            tied = np.flatnonzero(cost == c)
+            if len(tied) == 1:
+                row = int(self._order_padded[int(small[i // self._small]) * self._small + i % self._small])
+            else:
+                positions = small[tied // self._small] * self._small + tied % self._small
+                row = int(self._order_padded[positions].min())
             if c < best_cost or row < best_row:
                 return c, row
         return best_cost, best_row
