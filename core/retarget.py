@@ -19,8 +19,9 @@ Proportions: the scale k = target leg length / source leg length. The path is ma
 in capture space (scaled by 1/k about the start), and hips translation and root motion
 come back scaled by k about the start, so the drawn path and speed stay in world metres.
 Feet are then solved on the target's own legs by core.footlock.lock_feet: toe tips
-locked while in contact and at the capture's toe height (scaled), two-bone IK on the
-target's thigh, shin and foot.
+locked while in contact and at the capture's toe height (scaled; moved so that where the
+captured stand's toes touch its floor, the target's touch where its reference pose has
+them), two-bone IK on the target's thigh, shin and foot.
 """
 
 from dataclasses import dataclass, is_dataclass, replace
