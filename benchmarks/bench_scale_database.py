@@ -103,23 +103,32 @@ def recorded_searches(core, db, index, names=SEARCH_PATHS):
 
 
 def for_index(index, calls):
-    """The recorded searches with their row costs prepared for `index` (each dense part once)."""
+    """The recorded searches as (query, exclude, dense RowCost prepared for `index` (each
+    dense part once), sparse frames, sparse cost): the sparse part is added per search, in
+    the timing, as the matcher does (RowCost.plus)."""
     prepared, out = {}, []
     for query, exclude, cost in calls:
         base = prepared.get(id(cost.per_frame))
         if base is None:
             base = prepared[id(cost.per_frame)] = index.row_cost(cost.per_frame)
-        sparse = base.plus(cost.sparse_frames, cost.sparse_costs[0]) if len(cost.sparse_frames) else base
-        out.append((query, exclude, sparse))
+        out.append((query, exclude, base, cost.sparse_frames, cost.sparse_max))
     return out
+
+
+def search(index, query, exclude, base, sparse_frames, sparse_cost):
+    """One search as the matcher makes it: its repetition cost added to the prepared dense
+    cost (RowCost.plus), then the index's nearest."""
+    cost = base.plus(sparse_frames, sparse_cost) if len(sparse_frames) else base
+    return index.nearest(query, exclude, cost)
 
 
 def time_searches(indices, calls, repeats=SEARCH_REPEATS):
     """({name: mean wall seconds}, {name: mean CPU seconds}, {name: results}) per search for
-    each index {name: SearchIndex}: the mean over the searches of each search's best of
-    `repeats`, the methods interleaved within every repeat (on a shared machine a process
-    descheduled by the others makes single searches slow; the best of each filters much of
-    that out, the CPU time, BLAS on one thread, the rest)."""
+    each index {name: SearchIndex}, the matcher's per-search RowCost.plus included: the mean
+    over the searches of each search's best of `repeats`, the methods interleaved within
+    every repeat (on a shared machine a process descheduled by the others makes single
+    searches slow; the best of each filters much of that out, the CPU time, BLAS on one
+    thread, the rest)."""
     args = {m: for_index(index, calls) for m, index in indices.items()}
     wall = {m: np.full(len(calls), np.inf) for m in indices}
     cpu = {m: np.full(len(calls), np.inf) for m in indices}
@@ -130,7 +139,7 @@ def time_searches(indices, calls, repeats=SEARCH_REPEATS):
             out, w, c = [], wall[m], cpu[m]
             for k, a in enumerate(args[m]):
                 started, cpu_started = clock(), cpu_clock()
-                out.append(index.nearest(*a))
+                out.append(search(index, *a))
                 c[k] = min(c[k], cpu_clock() - cpu_started)
                 w[k] = min(w[k], clock() - started)
             results[m] = out
@@ -349,7 +358,8 @@ def table_lines(result):
               "Cache load: core.database.load of the .npz just written, best of 3 (the first in brackets: the "
               "page cache may not hold the file yet). Search: every search core.matching.simulate made along "
               f"{', '.join(result['search_paths'])} (TANGENT), with its exclusions and gait and repetition row "
-              "costs, by the bake's index ('auto') against brute force: the mean over the searches of each "
+              "costs (the repetition cost added per search, as the matcher does, in the timing), "
+              "by the bake's index ('auto') against brute force: the mean over the searches of each "
               f"search's best of {SEARCH_REPEATS} interleaved repeats, wall clock and CPU time (BLAS on one thread); 'exact': the same frame and cost for every search. "
               f"Bake: BakeJob along {', '.join(result['bake_paths'])}, keys written, wall ms per simulated "
               "frame, best of 2 by CPU time. A shared machine makes every timing noisy."]
