@@ -174,6 +174,7 @@ class RowCost:
         # that frames without a candidate row map to), its pristine copy, and the minima.
         self.scan = scan
         self.pristine = None if scan is None else scan.copy()
+        self.scan_boxed = None if scan is None else scan[:-1].reshape(-1, index._small)   # (S, small) view
         self.small_min = small_min          # (L, per_large) float32 minimum per small box, or None
         self.large_min = large_min          # (L,) float32 minimum per large box, or None
         self.sparse_frames = np.zeros(0, np.int64)   # (K,) frames with the sparse cost
@@ -455,8 +456,7 @@ class SearchIndex:
         # is still a lower bound. (The sparse costs, >= 0, are left out of the bounds.)
         large_bound += cost.large_min
         large_order = large_bound.argsort()
-        large_bound = large_bound[large_order]
-        scan = cost.scan[:-1].reshape(self._rows_boxed.shape[:2])
+        scan = cost.scan_boxed
         # The small boxes of the most promising large boxes, by ascending bound; their first
         # FIRST_SCAN_BOXES give a first best, which prunes most other large boxes. Then in
         # growing batches until the best cost is below the next lower bound; whenever a
@@ -468,9 +468,9 @@ class SearchIndex:
         start, batch = 0, FIRST_SCAN_BOXES
         while True:
             limit = best_cost * BOUND_SLACK
-            if opened < len(large_order) and large_bound[opened] <= limit and \
+            if opened < len(large_order) and large_bound[large_order[opened]] <= limit and \
                     (best_row >= 0 or start >= len(small)):
-                more = int(large_bound.searchsorted(limit, side="right"))
+                more = int(large_bound[large_order].searchsorted(limit, side="right"))
                 new_bound, new_small = self._small_bounds(rotated, large_order[opened:more], cost.small_min,
                                                           sort=False)
                 bound, small = _merged(bound[start:], small[start:], new_bound, new_small)
@@ -508,10 +508,11 @@ class SearchIndex:
         c = cost.flat[i]
         if c <= best_cost:
             # Among rows of equal cost the lowest compact row (frame) wins, whatever the box order.
-            tied = np.flatnonzero(cost == c)
-            if len(tied) == 1:
+            tied = cost == c
+            if np.count_nonzero(tied) == 1:
                 row = int(self._order_padded[int(small[i // self._small]) * self._small + i % self._small])
             else:
+                tied = np.flatnonzero(tied)
                 positions = small[tied // self._small] * self._small + tied % self._small
                 row = int(self._order_padded[positions].min())
             if c < best_cost or row < best_row:

@@ -315,3 +315,25 @@ def test_the_matchers_searches_are_exhaustive_bests():
                 np.stack([x, np.sin(x / 2), 0 * x], 1), None, 'CONSTANT', speed))
             matching.simulate(db, checked, p, np.zeros(2), 0.0)
         assert checked.count > 100 and checked.costed > 50
+
+
+def test_a_search_leaves_its_row_cost_as_it_was(db20k):
+    """The boxes write a search's sparse costs and exclusions into the RowCost's buffer and
+    restore it: an exclusion wins over a sparse cost on the same frame, frames without a
+    candidate row (masked, the scratch slot) are harmless, and the next search sees only
+    its own parts."""
+    features, mask = db20k
+    index = search.SearchIndex(features, mask, method="boxes")
+    rng = np.random.default_rng(31)
+    dense = (rng.random(len(features)) < 0.3).astype(np.float32) * 2.0
+    base = index.row_cost(dense)
+    masked = np.flatnonzero(~mask)[:20]
+    for k, i in enumerate(np.flatnonzero(mask)[::2011]):
+        q = features[i] + rng.normal(scale=0.05, size=features.shape[1]).astype(np.float32)
+        played = np.concatenate([np.arange(i - 40, i + 40) % len(features), masked])
+        exclude = ((i - 5, i + 5), (int(masked[0]), int(masked[0]) + 3), (-10, 3))
+        cost = base.plus(played, 0.5) if k % 2 else base
+        want = exhaustive(features, mask, q, exclude, cost.dense())
+        assert index.nearest(q, exclude, cost) == want
+        np.testing.assert_array_equal(base.scan, base.pristine)
+        assert index.nearest(q, (), base) == exhaustive(features, mask, q, (), dense)
