@@ -56,6 +56,11 @@ box position, restored after the search): one query at a time per index.
 import numpy as np
 from scipy.spatial import cKDTree
 
+try:    # np.einsum is this C function behind a Python wrapper (a microsecond a call, a few per search)
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:     # pragma: no cover
+    _einsum = np.einsum
+
 SMALL_BOX_FRAMES = 16      # rows per small box
 LARGE_BOX_FRAMES = 256     # rows per large box (a multiple of the small)
 SEED_LARGE_BOXES = 16       # large boxes with the lowest bounds, searched first for a good best
@@ -76,7 +81,7 @@ BRUTE_RELATIVE_ERROR = 1e-5
 def squared_distance(rows, query):
     """Matching cost (...,) float32 of rows (..., D) for query (D,)."""
     diff = rows - query
-    return np.einsum("...i,...i->...", diff, diff)
+    return _einsum("...i,...i->...", diff, diff)
 
 
 def principal_axes(rows):
@@ -451,7 +456,7 @@ class SearchIndex:
         np.abs(t, out=t)
         t -= self._large_half
         np.maximum(t, self._zeros[:1, None], out=t)
-        large_bound = np.einsum("ij,ij->j", t, t)
+        large_bound = _einsum("ij,ij->j", t, t)
         # No row of a box costs less than the box's minimum row cost: bound + that minimum
         # is still a lower bound. (The sparse costs, >= 0, are left out of the bounds.)
         large_bound += cost.large_min
@@ -489,7 +494,7 @@ class SearchIndex:
         np.abs(t, out=t)
         t -= self._small_half[large]
         np.maximum(t, self._zeros, out=t)
-        bound = np.einsum("...i,...i->...", t, t)
+        bound = _einsum("...i,...i->...", t, t)
         bound += small_min[large]
         bound, small = bound.ravel(), self._small_ids[large].ravel()
         if not sort:
@@ -502,7 +507,7 @@ class SearchIndex:
         (row cost, sparse cost, +inf where excluded), against (best_cost, best_row)."""
         diff = self._rows_boxed[small]                             # (K, small, D), as squared_distance
         diff -= query
-        cost = np.einsum("...i,...i->...", diff, diff)              # (K, small)
+        cost = _einsum("...i,...i->...", diff, diff)               # (K, small)
         cost += scan[small]
         i = int(cost.argmin())
         c = cost.flat[i]
