@@ -182,6 +182,13 @@ class RowCost:
         self.scan_boxed = None if scan is None else scan[:-1].reshape(-1, index._small)   # (S, small) view
         self.small_min = small_min          # (L, per_large) float32 minimum per small box, or None
         self.large_min = large_min          # (L,) float32 minimum per large box, or None
+        # The boxes' half extents with one more axis, -sqrt(minimum): the bound's sum of
+        # squares then adds the minimum itself (SearchIndex._build_boxes).
+        self.small_half = self.large_half = None
+        if small_min is not None:
+            root = -np.sqrt(small_min)[..., None]
+            self.small_half = np.concatenate([index._small_half, root], axis=-1)   # (L, per_large, D + 1)
+            self.large_half = np.concatenate([index._large_half, -np.sqrt(large_min)[None]])   # (D' + 1, L)
         self.sparse_frames = np.zeros(0, np.int64)   # (K,) frames with the sparse cost
         self.sparse_cost = np.float32(0.0)
         self.sparse_max = 0.0
@@ -273,6 +280,10 @@ class SearchIndex:
         # velocities), so boxes aligned with them are much tighter than axis-aligned ones.
         self._basis = principal_axes(self.rows)
         pca = self.rows @ self._basis
+        # One more axis, always 0 in the rotated query and the box centres: there the half
+        # extent is -sqrt(the box's least row cost) (RowCost), so the bound's sum of squares
+        # includes that cost, without one more operation per search.
+        self._basis_ext = np.concatenate([self._basis, np.zeros((d, 1))], axis=1)   # (D, D + 1)
         # Box position i holds compact row self._order[i]: the cells of a k-d partition
         # ('kd'), or consecutive frames ('time', Holden's layout).
         self._order = kd_order(pca, small_frames, large_frames) if self.box_order == "kd" else np.arange(m)
@@ -293,9 +304,10 @@ class SearchIndex:
         self._zero_cost = None                                            # RowCost of zeros, made when needed
 
         centre, half = box_extents(rows_pca, valid, small_frames)
-        self._small_centre = centre.reshape(-1, per_large, d)             # (L, per_large, D)
-        self._small_half = half.reshape(-1, per_large, d)
-        self._zeros = np.zeros(d, np.float32)          # max(t, 0) against an array: numpy's fast loop
+        centre = np.concatenate([centre, np.zeros((len(centre), 1), np.float32)], axis=1)
+        self._small_centre = centre.reshape(-1, per_large, d + 1)         # (L, per_large, D + 1)
+        self._small_half = half.reshape(-1, per_large, d)                 # (RowCost adds its axis)
+        self._zeros = np.zeros(d + 1, np.float32)      # max(t, 0) against an array: numpy's fast loop
         self._small_ids = np.arange(len(centre)).reshape(-1, per_large)   # (L, per_large)
 
         centre, half = box_extents(rows_pca, valid, large_frames)
@@ -308,8 +320,9 @@ class SearchIndex:
             tight = np.flatnonzero(spread <= LOOSE_EXTENT_STDS)
             dims = tight if len(tight) else dims
         self._large_dims = dims
+        self._large_dims_ext = np.append(dims, d)      # and the cost axis
         # Transposed (D', L): the bound of all large boxes runs along contiguous memory.
-        self._large_centre = np.ascontiguousarray(centre[:, self._large_dims].T)
+        self._large_centre = np.concatenate([centre[:, self._large_dims].T, np.zeros((1, len(centre)), np.float32)])
         self._large_half = np.ascontiguousarray(half[:, self._large_dims].T)
 
     # -- queries -----------------------------------------------------------------------
@@ -451,15 +464,15 @@ class SearchIndex:
             scan[touched] = pristine[touched]
 
     def _search_boxes(self, query, cost):
-        rotated = np.dot(query, self._basis).astype(np.float32)     # float64 rotation, as the boxes
-        t = self._large_centre - rotated[self._large_dims, None]
+        # (D + 1,): float64 rotation, as the boxes; the last axis (0) for the row costs.
+        rotated = np.dot(query, self._basis_ext).astype(np.float32)
+        # No row of a box costs less than the box's minimum row cost: bound + that minimum
+        # is still a lower bound (the cost axis adds it). The sparse costs, >= 0, are left out.
+        t = self._large_centre - rotated[self._large_dims_ext, None]
         np.abs(t, out=t)
-        t -= self._large_half
+        t -= cost.large_half
         np.maximum(t, self._zeros[:1, None], out=t)
         large_bound = _einsum("ij,ij->j", t, t)
-        # No row of a box costs less than the box's minimum row cost: bound + that minimum
-        # is still a lower bound. (The sparse costs, >= 0, are left out of the bounds.)
-        large_bound += cost.large_min
         large_order = large_bound.argsort()
         scan = cost.scan_boxed
         # The small boxes of the most promising large boxes, by ascending bound; their first
@@ -468,7 +481,7 @@ class SearchIndex:
         # large box not yet opened could still beat the best, its small boxes join the
         # queue (it is sorted again).
         opened = min(SEED_LARGE_BOXES, len(large_order))
-        bound, small = self._small_bounds(rotated, large_order[:opened], cost.small_min)
+        bound, small = self._small_bounds(rotated, large_order[:opened], cost.small_half)
         best_cost, best_row = np.inf, -1
         start, batch = 0, FIRST_SCAN_BOXES
         while True:
@@ -476,7 +489,7 @@ class SearchIndex:
             if opened < len(large_order) and large_bound[large_order[opened]] <= limit and \
                     (best_row >= 0 or start >= len(small)):
                 more = int(large_bound[large_order].searchsorted(limit, side="right"))
-                new_bound, new_small = self._small_bounds(rotated, large_order[opened:more], cost.small_min,
+                new_bound, new_small = self._small_bounds(rotated, large_order[opened:more], cost.small_half,
                                                           sort=False)
                 bound, small = _merged(bound[start:], small[start:], new_bound, new_small)
                 start, opened = 0, more
@@ -486,16 +499,15 @@ class SearchIndex:
             best_cost, best_row = self._scan(query, small[start:stop], scan, best_cost, best_row)
             start, batch = stop, (2 * batch if batch == FIRST_SCAN_BOXES else 4 * batch)
 
-    def _small_bounds(self, rotated, large, small_min, sort=True):
+    def _small_bounds(self, rotated, large, small_half, sort=True):
         """Lower bounds (K * per_large,) and ids of the small boxes of large boxes (K,),
         ascending by bound when `sort`."""
-        t = self._small_centre[large]                             # (K, per_large, D), then in place
+        t = self._small_centre[large]                             # (K, per_large, D + 1), then in place
         t -= rotated
         np.abs(t, out=t)
-        t -= self._small_half[large]
+        t -= small_half[large]                                    # with the cost axis (RowCost)
         np.maximum(t, self._zeros, out=t)
         bound = _einsum("...i,...i->...", t, t)
-        bound += small_min[large]
         bound, small = bound.ravel(), self._small_ids[large].ravel()
         if not sort:
             return bound, small
