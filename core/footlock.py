@@ -15,7 +15,7 @@ STAND_CLIP_FRACTION = 0.9    # a clip standing this much of its frames is a capt
 STAND_BLEND_FRAMES = 4.0     # Gaussian sigma: standing toes go onto the captured stand's floor over this
 HIPS_DROP_MAX_M = 0.06         # the hips go down at most this much so that planted feet reach the floor
 HIPS_DROP_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that drop (it eases in and out)
-HIPS_SHIFT_MAX_M = 0.45        # the body moves at most this far toward a planted foot out of reach
+HIPS_SHIFT_MAX_M = 0.25        # the body moves at most this far (all passes together) toward a planted foot out of reach
 HIPS_SHIFT_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that move
 LANDING_FOLLOWS_SHIFT = 0.75  # a foot lands this share of the body's move toward the last plant along
 HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about its toe tip (heel up)
@@ -175,6 +175,15 @@ def _hips_shift(gpos, chains, ankle_targets):
     return gaussian_smooth(_widest_within(need, 2.0 * HIPS_SHIFT_SMOOTHING_FRAMES), HIPS_SHIFT_SMOOTHING_FRAMES)
 
 
+def _capped_shift(moved, shift):
+    """shift (F, 3), cut so that the body's whole move (moved + shift) stays within
+    HIPS_SHIFT_MAX_M of where the animation put it, over all passes together."""
+    total = moved + shift
+    length = np.linalg.norm(total, axis=1)
+    scale = np.minimum(1.0, HIPS_SHIFT_MAX_M / np.maximum(length, 1e-12))
+    return total * scale[:, None] - moved
+
+
 def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
               unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0):
     """BakedMotion with the legs re-solved so toes in contact (db.contacts of the rows
@@ -236,7 +245,7 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     # move changes what the legs reach); feet land where the animation puts them.
     targets = ankle_targets()
     for _ in range(HIPS_SHIFT_PASSES if HIPS_SHIFT_MAX_M > 0.0 else 0):
-        shift = _hips_shift(gpos, chains, targets)
+        shift = _capped_shift(moved, _hips_shift(gpos, chains, targets))
         if not shift.any():
             break
         gpos, root_location = _move_world(gpos, root_location, shift, matrix_world, skeleton)

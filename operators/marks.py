@@ -24,6 +24,18 @@ def path_object(context):
     return ob
 
 
+def has_marks(context):
+    """Whether the scene's path has marks (the poll of the operators on the active mark)."""
+    ob = context.scene.motion_matching.path if context.scene else None
+    return ob is not None and len(ob.motion_matching_marks) > 0
+
+
+def active_mark(context):
+    """(path object, index of its active mark, clamped to the list)."""
+    ob = context.scene.motion_matching.path
+    return ob, min(ob.motion_matching_marks_index, len(ob.motion_matching_marks) - 1)
+
+
 class MOTION_MATCHING_OT_add_mark(bpy.types.Operator):
     """Add a mark on the path at the 3D cursor (snapped to the nearest path point), or at Distance"""
     bl_idname = "motion_matching.add_mark"
@@ -69,13 +81,11 @@ class MOTION_MATCHING_OT_remove_mark(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        ob = context.scene.motion_matching.path if context.scene else None
-        return ob is not None and len(ob.motion_matching_marks) > 0
+        return has_marks(context)
 
     def execute(self, context):
-        ob = context.scene.motion_matching.path
+        ob, index = active_mark(context)
         marks = ob.motion_matching_marks
-        index = min(ob.motion_matching_marks_index, len(marks) - 1)
         marks.remove(index)
         ob.motion_matching_marks_index = max(0, min(index, len(marks) - 1))
         return {'FINISHED'}
@@ -91,13 +101,11 @@ class MOTION_MATCHING_OT_move_mark(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        ob = context.scene.motion_matching.path if context.scene else None
-        return ob is not None and len(ob.motion_matching_marks) > 0
+        return has_marks(context)
 
     def execute(self, context):
-        ob = context.scene.motion_matching.path
+        ob, index = active_mark(context)
         marks = ob.motion_matching_marks
-        index = min(ob.motion_matching_marks_index, len(marks) - 1)
         marks[index].distance = max(0.0, marks[index].distance + self.step)
         # keep the list in order along the path
         distance = marks[index].distance
