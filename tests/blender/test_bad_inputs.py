@@ -596,7 +596,9 @@ def test_bad_input(addon, row, tmp_path, capfd, request):
         assert snapshot() == before
 
 
-def test_row_ids_are_unique_names():
+def test_the_table_covers_every_area_and_its_ids_are_unique_names():
     ids = [r.id for r in ROWS]
+    assert len(ids) >= 40                       # issue 16: at least 40 bad inputs
+    assert {i.split("_")[0] for i in ids} >= {"import", "build", "cache", "bake", "batch", "mark"}
     assert len(ids) == len(set(ids))
     assert all(re.fullmatch(r"[a-z0-9_]+", i) for i in ids)
