@@ -12,7 +12,10 @@ them (`check`) and re-times the path so that it meets them (`scheduled_path`):
   hold_s at the mark (the speed there drops to the walking-pace floor of a stop), and the
   speed tapers into and out of the stop at ACCEL_M_S2;
 - a gait mark from its distance on asks for that gait's typical speed (where no timing
-  mark decides the speed).
+  mark decides the speed), up to the next mark: every mark sets the gait from its
+  distance on, and a mark with 'AUTO' returns the search and the speed to automatic (the
+  drawn or path speed, no tag bias). To keep a gait past a timing mark or a hold, give
+  that mark the same gait.
 
 A path with timing marks or holds is followed by the clock (core.matching's
 MatchSettings.follow_clock): the future trajectory is read from where the schedule is at
@@ -152,17 +155,15 @@ def stop_taper(arclength, stops_m, accel_m_s2=ACCEL_M_S2, floor_m_s=STOP_SPEED_M
 
 
 def gait_speeds_along(path, marks, gait_speed_m_s):
-    """(N,) the path's speed with each gait mark's typical speed (gait_speed_m_s: gait ->
-    m/s) from its distance on, up to the next gait mark. 'AUTO' marks change nothing (a
-    mark carries a gait only when it names one); a gait without a typical speed keeps the
-    path's speed."""
+    """(N,) the path's speed with each gait segment's (gait_segments) typical speed
+    (gait_speed_m_s: gait -> m/s); 'AUTO' stretches and a gait without a typical speed
+    keep the path's speed."""
     speed = path.speed.copy()
-    gaits = [m for m in along_path(marks) if m.gait != 'AUTO']
-    for k, m in enumerate(gaits):
-        end = gaits[k + 1].distance_m if k + 1 < len(gaits) else np.inf
-        typical = (gait_speed_m_s or {}).get(m.gait)
+    for lo, hi, gait in gait_segments(marks, path.length):
+        typical = (gait_speed_m_s or {}).get(gait)
         if typical is not None:
-            speed[(path.arclength >= m.distance_m - 1e-9) & (path.arclength < end)] = typical
+            end = hi if hi < path.length else np.inf
+            speed[(path.arclength >= lo - 1e-9) & (path.arclength < end)] = typical
     return speed
 
 
@@ -358,10 +359,12 @@ def gait_tag(gait):
 
 def gait_segments(marks, length_m):
     """((from_m, to_m, gait), ...) along the path: each mark with a gait other than 'AUTO'
-    from its distance to the next such mark (or the end)."""
-    marked = [m for m in along_path(marks) if m.gait != 'AUTO']
-    ends = [m.distance_m for m in marked[1:]] + [length_m]
-    return tuple((float(m.distance_m), float(end), m.gait) for m, end in zip(marked, ends))
+    from its distance to the next mark (or the end). Every mark sets the gait from its
+    distance on: one with 'AUTO' ends the segment before it (automatic from there)."""
+    ordered = along_path(marks)
+    ends = [m.distance_m for m in ordered[1:]] + [length_m]
+    return tuple((float(m.distance_m), float(end), m.gait) for m, end in zip(ordered, ends)
+                 if m.gait != 'AUTO' and end > m.distance_m)
 
 
 def facing_turns(segments):

@@ -132,6 +132,28 @@ def test_a_run_mark_runs_its_segment_of_a_walking_path(addon, world):
     assert run >= RUN_OVER_WALK * walk, (walk, run)
 
 
+AUTO_AGAIN_SPEED = 0.2         # after an AUTO mark the speed is the walk's again, within this share
+AUTO_AGAIN_RUN_SHARE = 0.1     # ... and at most this share of its frames play run clips
+
+
+def test_an_auto_mark_after_a_run_mark_returns_to_the_walk(addon, world):
+    target, db, _ = world
+    ob = straight_path(addon, target, 22.0)
+    add_marks(ob, [(6.0, dict(gait='RUN')), (13.0, dict(gait='AUTO'))])
+    hips, result = bake_read_back(addon, world)
+    along = np.array([addon.core.path.nearest_forward(result.path, p, 0.0, window_m=result.path.length)
+                      for p in hips])
+    speed = ground_speed(hips, FPS)
+    walk = speed[(along > 1.5) & (along < 5.5)].mean()
+    run = speed[(along > 8.0) & (along < 12.0)].mean()
+    again = speed[(along > 15.5) & (along < 20.0)].mean()
+    assert run >= RUN_OVER_WALK * walk and abs(again - walk) <= AUTO_AGAIN_SPEED * walk, (walk, run, again)
+    sim = result.simulation
+    running = np.array(["run" in db.clip_tags[c].split(",") for c in db.clip_index[sim.rows]])
+    third = (sim.path_s > 15.5) & (sim.path_s < 20.0)
+    assert running[third].mean() <= AUTO_AGAIN_RUN_SHARE, running[third].mean()
+
+
 def test_a_timing_the_clips_cannot_meet_is_refused_before_the_bake(addon, world):
     target, db, _ = world
     ob = straight_path(addon, target, 14.0)

@@ -53,6 +53,8 @@ def test_gait_marks_set_their_segment_speed_unless_a_timing_mark_decides():
     timed = M.scheduled_path(path, (mark(1, 6.0, gait='RUN'),), 1, FPS, RANGE, {'RUN': 3.2, 'WALK': 1.3})
     assert timed.speed_at(4.0) == pytest.approx(1.4)
     assert timed.speed_at(8.0) == pytest.approx(3.2)
+    back = M.scheduled_path(path, (mark(1, 4.0, gait='RUN'), mark(2, 8.0)), 1, FPS, RANGE, {'RUN': 3.2})
+    assert back.speed_at(6.0) == pytest.approx(3.2) and back.speed_at(9.0) == pytest.approx(1.4)   # AUTO again
 
 
 def test_a_timing_the_clips_cannot_meet_says_the_speed_it_needs():
@@ -98,8 +100,8 @@ def test_clip_tags_come_from_the_name_and_the_measured_motion():
 def test_gait_segments_run_from_a_gait_mark_to_the_next_and_turn_the_facing():
     marks = (mark(1, 2.0, gait='BACKWARD'), mark(2, 5.0), mark(3, 8.0, gait='SIDESTEP'))
     segments = M.gait_segments(marks, 12.0)
-    assert segments == ((2.0, 8.0, 'BACKWARD'), (8.0, 12.0, 'SIDESTEP'))
-    assert M.facing_turns(segments) == ((2.0, 8.0, np.pi), (8.0, 12.0, -0.5 * np.pi))
+    assert segments == ((2.0, 5.0, 'BACKWARD'), (8.0, 12.0, 'SIDESTEP'))      # mark 2 (AUTO): automatic again
+    assert M.facing_turns(segments) == ((2.0, 5.0, np.pi), (8.0, 12.0, -0.5 * np.pi))
     assert M.gait_tag('SIDESTEP') == 'sidestep' and M.gait_tag('AUTO') is None
     turned = M.rotated(np.array([[1.0, 0.0]]), -0.5 * np.pi)
     assert np.allclose(turned, [[0.0, -1.0]])
