@@ -50,7 +50,7 @@ def path_signature(ob, settings):
     modifiers are not tracked."""
     key = [ob.name, ob.type, _matrix_key(ob.matrix_world), settings.speed_mode, settings.direction_mode,
            round(settings.speed, 6), round(settings.drawn_speed_scale, 6), settings.database_key,
-           settings.frame_start, request.marks_of(ob)]      # the marks re-time the path
+           settings.frame_start, request.marks_of(ob, settings.frame_start)]      # the marks re-time the path
     if ob.type == 'GREASEPENCIL':
         for layer in ob.data.layers:
             frame = layer.current_frame()

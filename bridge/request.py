@@ -116,9 +116,42 @@ def bone_map(settings):
     return tuple(sorted(role_overrides(settings).items()))
 
 
-def marks_of(path_object):
+def _location_curves(ob):
+    """{axis: FCurve} of the object's own action's 'location' channels (its slot's)."""
+    ad = ob.animation_data
+    action = ad.action if ad is not None else None
+    if action is None:
+        return {}
+    curves = getattr(action, "fcurves", None) if not getattr(action, "layers", None) else None
+    if curves is None:
+        slot = ad.action_slot if ad.action_slot is not None else next(iter(action.slots), None)
+        if slot is None or not action.layers or not action.layers[0].strips:
+            return {}
+        bag = action.layers[0].strips[0].channelbag(slot)
+        curves = bag.fcurves if bag is not None else ()
+    return {fc.array_index: fc for fc in curves if fc.data_path == "location" and not fc.mute}
+
+
+def ground_xy_at(ob, frame):
+    """An object's world ground position (x, y) at scene `frame`, whatever the scene's
+    current frame: an object moved by its own action's location keys (no parent, no
+    constraints, no NLA or drivers) is read from its F-curves at `frame`; any other object
+    where it is now (its world matrix: a parented, constrained or driven one at the current
+    frame)."""
+    ad = ob.animation_data
+    simple = (ob.parent is None and not len(ob.constraints)
+              and (ad is None or (not len(ad.nla_tracks) and not len(ad.drivers))))
+    curves = _location_curves(ob) if simple else {}
+    if not curves:
+        return tuple(float(v) for v in ob.matrix_world.translation[:2])
+    return tuple((float(curves[i].evaluate(frame)) if i in curves else float(ob.location[i]))
+                 + float(ob.delta_location[i]) for i in (0, 1))
+
+
+def marks_of(path_object, frame_start):
     """The marks of a path object (path_object.motion_matching_marks) as core Mark records
-    in list order; a facing target's ground position is read where it is now."""
+    in list order; a facing target's ground position is read at scene frame `frame_start`
+    (where the bake starts), see ground_xy_at."""
     if path_object is None or not hasattr(path_object, "motion_matching_marks"):
         return ()
     marks = []
@@ -129,7 +162,7 @@ def marks_of(path_object):
             number=number, distance_m=float(m.distance), frame=int(m.frame), hold_s=float(m.hold),
             gait=gait.upper() if gait.upper() in GAITS else gait, facing_mode=m.facing_mode,
             facing_target=target.name if target is not None else '',
-            facing_target_xy=None if target is None else tuple(float(v) for v in target.matrix_world.translation[:2]),
+            facing_target_xy=None if target is None else ground_xy_at(target, frame_start),
             facing_angle_rad=float(m.facing_angle)))
     return tuple(marks)
 
@@ -145,7 +178,7 @@ def from_scene(scene, cache_dir=None, **changes):
         use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s))
     fields.update(changes)
     fields.setdefault("pace_untimed", fields["facing"] == 'PACE' and fields["speed_mode"] == 'DRAWN')
-    fields.setdefault("marks", marks_of(fields["path_object"]))
+    fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"]))
     target = fields["target"]
     if target is not None and target.type == 'ARMATURE':
         fields.setdefault("target_bone_map", tuple(sorted(retarget.stored_map(target).items())))

@@ -305,6 +305,36 @@ def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon,
         bpy.data.objects.remove(car)
 
 
+def test_an_animated_facing_target_is_read_at_frame_start_whatever_the_current_frame(addon, world):
+    target, db, (action, slot) = world
+    scene = bpy.context.scene
+    ob = straight_path(addon, target, 8.0)
+    position, heading = harness.character_start(addon, target)
+    start = scene.motion_matching.frame_start
+    car = bpy.data.objects.new("Moving Car", None)
+    scene.collection.objects.link(car)
+    there = path_suite.place(np.array([[4.0, 3.0], [4.0, -30.0]]), position, heading)
+    for frame, xy in ((start, there[0]), (start + 200, there[1])):
+        car.location = (*xy, 0.0)
+        car.keyframe_insert("location", frame=frame)
+    current = scene.frame_current
+    try:
+        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+        roots = []
+        for frame in (start + 150, start):
+            scene.frame_set(frame)
+            marks = addon.bridge.request.marks_of(ob, start)
+            assert np.allclose(marks[0].facing_target_xy, there[0], atol=1e-4), (frame, marks[0].facing_target_xy)
+            assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+            baked = target.animation_data.action
+            roots.append(addon.bridge.bake.result_for(baked.name).simulation.root_position.copy())
+            target.animation_data.action, target.animation_data.action_slot = action, slot
+        assert roots[0].shape == roots[1].shape and np.allclose(roots[0], roots[1], atol=1e-6)
+    finally:
+        scene.frame_set(current)
+        bpy.data.objects.remove(car)
+
+
 LIVE_BAKE_S = 3.0              # a live re-bake of a 10 s path: a loose bound (the issue asks 0.5 s; 0.24-1.5 s measured on a loaded machine)
 
 
