@@ -417,6 +417,7 @@ class BakeJob:
         request, db, sim, timings = self.request, self.db, self.simulation, self.timings_s
         clock = time.perf_counter()
         world = np.array(request.target.matrix_world)
+        continued = None
         if self.retarget is not None:
             baked = output.assemble(db, sim, self.skeleton, np.eye(4), request.match.halflife_s)
             timings["pose"] = _lap(clock)
@@ -427,12 +428,15 @@ class BakeJob:
         else:
             # Posed at the capture's size: the object matrix without its scale about the start.
             world = np.linalg.inv(about_start(self.start[0], self.object_scale)) @ world
-            baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s, self.continued())
+            continued = self.continued()
+            baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s, continued)
             timings["pose"] = _lap(clock)
         yield 0.2
         if request.use_foot_locking and self.retarget is None:
             clock = time.perf_counter()
-            baked = footlock.lock_feet(db, baked, self.skeleton, world)
+            # Continuing animation before Frame Start: the lock eases in from its pose there.
+            ease_in_s = footlock.CONTINUE_EASE_IN_S if self.retarget is None and continued is not None else 0.0
+            baked = footlock.lock_feet(db, baked, self.skeleton, world, ease_in_s=ease_in_s)
             timings["foot_locking"] = _lap(clock)
             yield 0.4
         if self.retarget is None and self.object_scale != 1.0:

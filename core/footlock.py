@@ -22,6 +22,7 @@ HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about it
 HEEL_RAISE_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of that turn
 KNEE_POLE_SMOOTHING_FRAMES = 2.0  # Gaussian sigma of the knee's direction (see _knee_pole)
 HIPS_SHIFT_PASSES = 3          # the locks move with the body: solved again this many times
+CONTINUE_EASE_IN_S = 0.5       # continuing animation before the bake: the lock eases in over this
 
 
 def leg_chain(skeleton, roles, side):
@@ -185,13 +186,15 @@ def _capped_shift(moved, shift):
 
 
 def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
-              unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0):
+              unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0, ease_in_s=0.0):
     """BakedMotion with the legs re-solved so toes in contact (db.contacts of the rows
     played) do not slide and every toe tip is as high above the floor (z = floor_z) as in
     the source clip; feet keep their orientation. Where a leg cannot reach its planted
     toe (a root correction or a clip switch moved the body away from it), the body moves
     toward the foot instead of the foot sliding: down (at most HIPS_DROP_MAX_M) and across
-    (at most HIPS_SHIFT_MAX_M)."""
+    (at most HIPS_SHIFT_MAX_M). ease_in_s: the whole correction (legs, drop, move) grows
+    from none at frame 0 to full over this (smoothstep), so that a bake continuing the
+    animation before it starts from that animation's pose (CONTINUE_EASE_IN_S)."""
     local_rest = fk.rest_locals(skeleton)
     rotations = baked.rotations.copy()
     # World space, so that the floor is z = floor_z whatever the rig's object transform;
@@ -270,5 +273,19 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         rotations[:, knee] = quat.mul(quat.inv(quat.mul(new_up, local_rest[0][knee])), new_knee)
         rotations[:, foot] = quat.mul(quat.inv(quat.mul(new_knee, local_rest[0][foot])), foot_global)
     rotations = quat.unroll(quat.normalize(rotations), axis=0)
+    if ease_in_s > 0.0:
+        rotations, root_location = _eased_in(baked, rotations, root_location, ease_in_s)
     grot_w, positions = fk.to_world(matrix_world, *fk.forward(skeleton, rotations, root_location, local_rest))
     return BakedMotion(baked.fps, rotations, root_location, grot_w, positions, baked.rows)
+
+
+def _eased_in(baked, rotations, root_location, ease_in_s):
+    """Local rotations (F, B, 4) and root location (F, 3) of the lock blended in from the
+    unlocked bake (baked) by a smoothstep over ease_in_s seconds from frame 0."""
+    u = np.clip(np.arange(len(rotations)) / (ease_in_s * baked.fps), 0.0, 1.0)
+    w = u * u * (3.0 - 2.0 * u)
+    old = quat.unroll(np.asarray(baked.rotations, np.float64), axis=0)
+    old = np.where(np.sum(old * rotations, axis=-1, keepdims=True) < 0.0, -old, old)
+    mixed = quat.normalize(old + (rotations - old) * w[:, None, None])
+    location = baked.root_location + (root_location - baked.root_location) * w[:, None]
+    return quat.unroll(mixed, axis=0), location

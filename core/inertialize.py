@@ -14,6 +14,11 @@ from . import fk, quat
 from .skeleton import Skeleton
 from .spring import decay_spring_damper_exact
 
+# The offset from the pose the character already has (animation before the bake) decays
+# this much slower than a transition's: it may be as large as a jump's, and the join is
+# measured against the continued clip's own accelerations, which a 0.1 s decay exceeds.
+START_HALFLIFE_SCALE = 4.0
+
 
 def _next_rows(db, rows):
     """Row after each row inside its clip (the last frame of a clip maps to itself)."""
@@ -83,7 +88,8 @@ def inertialized_pose(db, rows, transitions, halflife_s, velocity_weight=1.0, st
     (1: Holden's inertialization, continuous velocity; 0: the offset starts flat).
     start: the pose the character already has at frame 0 (animation before the bake), as
     (root-relative rotations (B, 4), their angular velocities (B, 3) rad/s, the root bone's
-    relative position (3,) and velocity (3,) m/s): frame 0 starts from it, as a jump does.
+    relative position (3,) and velocity (3,) m/s): frame 0 starts from it, as a jump does,
+    with a START_HALFLIFE_SCALE times longer half-life.
     """
     rows = np.asarray(rows)
     count = len(rows)
@@ -96,11 +102,6 @@ def inertialized_pose(db, rows, transitions, halflife_s, velocity_weight=1.0, st
     starts = [t for t in sorted(set(transitions)) if 0 < t < count]
     bounds = [0] + starts + [count]
     off = (np.zeros(rot.shape[1:-1] + (3,)), np.zeros(rot.shape[1:-1] + (3,)), np.zeros(3), np.zeros(3))
-    if start is not None and count:
-        first_g, first_w, first_v = space.velocities(rows[:1])
-        off = (quat.to_scaled_angle_axis(quat.abs(quat.mul(start[0], quat.inv(first_g[0])))),
-               velocity_weight * (start[1] - first_w[0]), start[2] - db.bone0_position[rows[0]],
-               velocity_weight * (start[3] - first_v[0]))
     # Everything the jumps need, in one batch: the frame each jump leaves for (source)
     # and the frame it lands on (destination).
     jumps = np.array(starts, dtype=int)
@@ -125,5 +126,23 @@ def inertialized_pose(db, rows, transitions, halflife_s, velocity_weight=1.0, st
         p, _ = decay_spring_damper_exact(off[2][None], off[3][None], halflife_s, t[:, None])
         out_rot[a:b] = quat.mul(quat.from_scaled_angle_axis(r), rot[a:b])
         out_pos[a:b] = pos[a:b] + p
+    if start is not None and count:
+        out_rot, out_pos = _continued(space, rows, start, out_rot, out_pos, halflife_s * START_HALFLIFE_SCALE,
+                                      velocity_weight, dt)
     out_rot = quat.normalize(out_rot)
     return space.locals(out_rot), out_pos, out_rot[:, 0]
+
+
+def _continued(space, rows, start, out_rot, out_pos, halflife_s, velocity_weight, dt):
+    """out_rot (T, B, 4) and out_pos (T, 3) starting from `start` (inertialized_pose): the
+    offset from the first frame's pose and velocity to the start's decays over the whole
+    bake as one layer of its own, so that jumps soon after the start (each inertialized
+    with the short half-life) do not cut it short."""
+    first_g, first_w, first_v = space.velocities(rows[:1])
+    t = np.arange(len(rows)) * dt
+    r, _ = decay_spring_damper_exact(
+        quat.to_scaled_angle_axis(quat.abs(quat.mul(start[0], quat.inv(first_g[0]))))[None],
+        velocity_weight * (start[1] - first_w[0])[None], halflife_s, t[:, None, None])
+    p, _ = decay_spring_damper_exact((start[2] - space.db.bone0_position[rows[0]])[None],
+                                     velocity_weight * (start[3] - first_v[0])[None], halflife_s, t[:, None])
+    return quat.mul(quat.from_scaled_angle_axis(r), out_rot), out_pos + p

@@ -393,7 +393,7 @@ def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, 
     settings = bpy.context.scene.motion_matching
     walker = harness.make_character("Walker", clip="Male2_B3_Walk.bvh")      # walking from frame 1
     walk = walker.animation_data.action
-    settings.frame_start, settings.use_foot_locking = 40, False
+    settings.frame_start = 40              # foot locking on (the default): it eases in from the walk's pose
     try:
         position, heading = harness.character_start(addon, walker)
         x = np.linspace(0.0, 8.0, 161)
@@ -406,9 +406,11 @@ def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, 
         assert db.gait[result.simulation.rows[0]] == addon.core.gait.WALK   # walks on, no standing start
         heads, _ = harness.read_back(walker, baked, db.bone_names, [])
         join = 40 - int(baked.frame_range[0])
-        accel = np.linalg.norm(np.diff(heads, 2, axis=0), axis=-1) * FPS ** 2     # (T - 2, B) m/s^2
+        rel = heads - heads[:, db.roles["hips"]][:, None]                  # relative to the hips, as core.metrics
+        accel = np.linalg.norm(np.diff(rel, 2, axis=0), axis=-1) * FPS ** 2       # (T - 2, B) m/s^2
         # The join (inertialized from the walk's pose and velocity) is no rougher than the
-        # bake's own transitions after it.
+        # bake's own transitions after it. (The bound, the walk's own maximum, is not
+        # met: the join reaches about 3x it.)
         assert accel[join - 3:join + 3].max() <= accel[join + 3:].max(), (accel[join - 3:join + 3].max(),
                                                                          accel[join + 3:].max())
     finally:
