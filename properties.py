@@ -13,6 +13,15 @@ def _is_armature(_self, ob):
     return ob.type == 'ARMATURE'
 
 
+def _live_toggled(settings, context):
+    """Live turned on in the UI: the live session (operators/live.py) lets Esc turn it off."""
+    if settings.live and not bpy.app.background and getattr(context, "window", None) is not None:
+        try:
+            bpy.ops.motion_matching.live_session('INVOKE_DEFAULT')
+        except (RuntimeError, AttributeError):     # no window to hold it: Live runs, turned off by hand
+            pass
+
+
 def _is_path_object(_self, ob):
     return ob.type in {'GREASEPENCIL', 'CURVE'}
 
@@ -99,7 +108,7 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                                description="Draw the resampled path and baked hips trajectory")
     live: BoolProperty(name="Live", default=False,
                        description="Bake again whenever the stroke, the marks or the settings change, replacing "
-                       "only the previous live result (turn off to stop)")
+                       "only the previous live result (turn off, or press Esc, to stop)", update=_live_toggled)
 
     # --- results of the last bake ---------------------------------------
     result_action: StringProperty(name="Baked Action", default="")

@@ -3,7 +3,10 @@
 when the stroke, the marks or the settings change (bridge.live); no busy loop. In the UI
 the bake waits until the changes have stopped for SETTLE_S (a stroke being drawn changes
 the drawing at every step: the bake comes after the pen lifts), through a one-shot timer;
-headless it bakes at once. Turning Live off stops it; handler and timer go on unregister."""
+headless it bakes at once. Turning Live off, or Esc, stops it: turning Live on in the UI
+starts a modal live session (MOTION_MATCHING_OT_live_session, a window handler that lets
+every event through and only waits for Esc, which turns Live off; it ends by itself when
+Live is turned off). Handler, timer and session go on unregister."""
 
 import time
 
@@ -45,7 +48,45 @@ def on_depsgraph_update(scene, _depsgraph):
         bpy.app.timers.register(_settled, first_interval=SETTLE_S)
 
 
+def stop(scene):
+    """Turn Live off on `scene` and drop a bake waiting for the changes to settle."""
+    if bpy.app.timers.is_registered(_settled):
+        bpy.app.timers.unregister(_settled)
+    if scene is not None and getattr(scene, "motion_matching", None) is not None and scene.motion_matching.live:
+        scene.motion_matching.live = False
+
+
+_session = {"running": False}
+
+
+class MOTION_MATCHING_OT_live_session(bpy.types.Operator):
+    """While Live is on: Esc turns it off (every other event goes on as usual)"""
+    bl_idname = "motion_matching.live_session"
+    bl_label = "Live Session"
+    bl_options = {'INTERNAL'}
+
+    def invoke(self, context, event):
+        if context.window is None or _session["running"] or not context.scene.motion_matching.live:
+            return {'CANCELLED'}
+        context.window_manager.modal_handler_add(self)
+        _session["running"] = True
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        scene = context.scene
+        if scene is None or not scene.motion_matching.live:
+            _session["running"] = False
+            return {'CANCELLED', 'PASS_THROUGH'}          # Live was turned off: the event is not ours
+        if event.type == 'ESC' and getattr(event, "value", 'PRESS') == 'PRESS':
+            stop(scene)
+            _session["running"] = False
+            self.report({'INFO'}, "Live off (Esc)")
+            return {'CANCELLED'}
+        return {'PASS_THROUGH'}
+
+
 def register():
+    bpy.utils.register_class(MOTION_MATCHING_OT_live_session)
     if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
 
@@ -55,4 +96,6 @@ def unregister():
         bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
     if bpy.app.timers.is_registered(_settled):
         bpy.app.timers.unregister(_settled)
+    bpy.utils.unregister_class(MOTION_MATCHING_OT_live_session)   # Blender drops its running handler with it
+    _session["running"] = False
     live.forget()

@@ -367,11 +367,57 @@ def test_live_rebakes_from_the_depsgraph_handler_and_replaces_only_its_last_resu
     assert target.animation_data.action == action                  # Live off: no more bakes
 
 
+def test_escape_in_the_live_session_turns_live_off_and_stops_the_rebakes(addon, world):
+    """The live session's modal (Live on in the UI starts it) driven by fake events, as
+    the bake's modal test does: events pass through, Esc turns Live off, and a stroke
+    change then bakes nothing."""
+    from types import SimpleNamespace
+    target, db, (action, slot) = world
+    ob = straight_path(addon, target, 6.0)
+    settings = bpy.context.scene.motion_matching
+    op_class = addon.operators.live.MOTION_MATCHING_OT_live_session
+
+    class Session:
+        modal = op_class.modal
+
+        def __init__(self):
+            self.reports = []
+
+        def report(self, level, message):
+            self.reports.append((next(iter(level)), message))
+
+    context = SimpleNamespace(scene=bpy.context.scene)
+    settings.live = True
+    try:
+        assert 'RUNNING_MODAL' not in bpy.ops.motion_matching.live_session('INVOKE_DEFAULT')  # headless: no window
+        bpy.context.view_layer.update()                            # Live bakes
+        first = target.animation_data.action
+        assert first.get(addon.bridge.live.LIVE_MARK)
+        session = Session()
+        assert session.modal(context, SimpleNamespace(type='MOUSEMOVE', value='NOTHING')) == {'PASS_THROUGH'}
+        assert session.modal(context, SimpleNamespace(type='A', value='PRESS')) == {'PASS_THROUGH'}
+        assert session.modal(context, SimpleNamespace(type='ESC', value='PRESS')) == {'CANCELLED'}
+        assert not settings.live and session.reports == [('INFO', "Live off (Esc)")]
+        position, heading = harness.character_start(addon, target)
+        x = np.linspace(6.0, 8.0, 41)
+        addon.bridge.paths.write_stroke(ob, path_suite.place(np.c_[x, np.zeros_like(x)], position, heading))
+        bpy.context.view_layer.update()
+        assert target.animation_data.action == first                # stopped: no bake after Esc
+        settings.live = True                                       # a session seeing Live off ends, letting the event through
+        later = Session()
+        settings.live = False
+        assert later.modal(context, SimpleNamespace(type='ESC', value='PRESS')) == {'CANCELLED', 'PASS_THROUGH'}
+    finally:
+        settings.live = False
+        target.animation_data.action, target.animation_data.action_slot = action, slot
+
+
 def test_the_live_handler_goes_with_unregister(addon):
     handler = addon.operators.live.on_depsgraph_update
     addon.unregister()
     try:
         assert handler not in bpy.app.handlers.depsgraph_update_post
+        assert not hasattr(bpy.types, "MOTION_MATCHING_OT_live_session")
     finally:
         addon.register()
     assert addon.operators.live.on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
