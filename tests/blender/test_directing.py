@@ -434,11 +434,37 @@ def action_keys_before(action, frame):
     return out
 
 
+def retimed(action, factor):
+    """The action's keys (and handles) moved to frame 1 + (frame - 1) * factor."""
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                for fc in bag.fcurves:
+                    for name in ("co", "handle_left", "handle_right"):
+                        values = np.empty(2 * len(fc.keyframe_points))
+                        fc.keyframe_points.foreach_get(name, values)
+                        values[0::2] = 1.0 + (values[0::2] - 1.0) * factor
+                        fc.keyframe_points.foreach_set(name, values)
+                    fc.update()
+
+
+def hips_relative_acceleration(heads, hips):
+    """(T - 2, B) m/s^2 of joints relative to the hips (as core.metrics.max_joint_acceleration)."""
+    rel = heads - heads[:, hips][:, None]
+    return np.linalg.norm(np.diff(rel, 2, axis=0), axis=-1) * FPS ** 2
+
+
 def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, world):
     target, db, (action, slot) = world
     settings = bpy.context.scene.motion_matching
     walker = harness.make_character("Walker", clip="Male2_B3_Walk.bvh")      # walking from frame 1
     walk = walker.animation_data.action
+    # Import Mocap keys each of the clip's 120 captured frames on a frame of its own: at the
+    # scene's 24 fps it would walk at a fifth of its speed; retimed, it walks as captured.
+    retimed(walk, FPS / 120.0)
+    hips = db.roles["hips"]
+    own, _ = harness.read_back(walker, walk, db.bone_names, [])
+    own_max = hips_relative_acceleration(own, hips).max()
     settings.frame_start = 40              # foot locking on (the default): it eases in from the walk's pose
     try:
         position, heading = harness.character_start(addon, walker)
@@ -452,13 +478,11 @@ def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, 
         assert db.gait[result.simulation.rows[0]] == addon.core.gait.WALK   # walks on, no standing start
         heads, _ = harness.read_back(walker, baked, db.bone_names, [])
         join = 40 - int(baked.frame_range[0])
-        rel = heads - heads[:, db.roles["hips"]][:, None]                  # relative to the hips, as core.metrics
-        accel = np.linalg.norm(np.diff(rel, 2, axis=0), axis=-1) * FPS ** 2       # (T - 2, B) m/s^2
-        # The join (inertialized from the walk's pose and velocity) is no rougher than the
-        # bake's own transitions after it. (The issue's bound, the walk's own maximum, is not
-        # met: the join reaches about 3x it.)
-        assert accel[join - 3:join + 3].max() <= accel[join + 3:].max(), (accel[join - 3:join + 3].max(),
-                                                                         accel[join + 3:].max())
+        accel = hips_relative_acceleration(heads, hips)                   # accel[i]: centred on frame i + 1
+        # Across the join (frames Frame Start - 3 .. Frame Start + 3; inertialized from the
+        # walk's pose and velocity, foot locking eased in) no joint accelerates more than in
+        # the walk itself (the issue's bound).
+        assert accel[join - 4:join + 3].max() <= own_max, (accel[join - 4:join + 3].max(), own_max)
     finally:
         settings.frame_start, settings.use_foot_locking, settings.target = 1, True, target
         bpy.data.objects.remove(walker)
