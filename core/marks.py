@@ -382,6 +382,7 @@ def rotated(directions, angle_rad):
 
 # --- facing a target while travelling ----------------------------------------------------
 TARGET_FACING_LIMIT_DEG = 20.0   # mean facing error while facing a target; above it the bake warns
+TARGET_CORRECTION_FACTOR = 2.5   # facing a target, the root's pull toward the path is this much stronger
 
 
 def target_segments(marks, length_m):
@@ -431,7 +432,8 @@ def directed(settings, facing, marks, path, match_path, origin_xy):
     targets = tuple((lo * k, hi * k, tuple(o + (np.asarray(xy) - o) * k)) for lo, hi, xy, _ in
                     target_segments(marks, path.length))
     settings = replace(settings, follow_clock=follows_clock(marks), end_facing_rad=end_facing_rad(path, marks),
-                       tag_segments=tuple((lo, hi, gait_tag(g)) for lo, hi, g in segments))
+                       tag_segments=tuple((lo, hi, gait_tag(g)) for lo, hi, g in segments),
+                       correction_segments=tuple((lo, hi, TARGET_CORRECTION_FACTOR) for lo, hi, _ in targets))
     windows, turns = hold_facings(match_path, marks), facing_turns(segments)
     if windows or turns or targets:
         facing = MarkFacing(facing or FacingModel(), windows, turns, targets)

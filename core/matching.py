@@ -93,6 +93,10 @@ class MatchSettings:
     # tag_cost more there (a bias, so that the gait changes through natural transitions).
     tag_segments: tuple = ()
     tag_cost: float = 4.0
+    # correction_segments: ((from_m, to_m, factor), ...) along the path where the pull
+    # toward the path (its rate and its speed limit) is `factor` times stronger: facing a
+    # target (core.marks.directed) the sidestep and backward clips drift off a straight line.
+    correction_segments: tuple = ()
 
 
 @dataclass
@@ -334,10 +338,11 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         lateral = offset - np.dot(offset, tangent) * tangent
         if settings.follow_clock:            # on a schedule: also along the path, toward where it is now
             lateral = lateral + np.dot(path.position_at(demand_s()) - position, tangent) * tangent
-        pull = lateral * settings.correction_rate_per_s
+        boost = next((f for lo, hi, f in settings.correction_segments if lo <= s < hi), 1.0)
+        pull = lateral * (settings.correction_rate_per_s * boost)
         pull_speed = np.linalg.norm(pull)
-        if pull_speed > settings.max_correction_speed_m_s:
-            pull *= settings.max_correction_speed_m_s / pull_speed
+        if pull_speed > settings.max_correction_speed_m_s * boost:
+            pull *= settings.max_correction_speed_m_s * boost / pull_speed
         position = position + pull * dt
         facing.update(position, heading, velocity_world, dt)
         if not future.arrived or settings.end_facing_rad is not None:

@@ -279,6 +279,9 @@ def test_the_batch_bake_takes_marks_in_its_json_path(addon, world, tmp_path):
             bpy.data.objects.remove(target)
 
 
+STRAFE_ROOT_PATH_M = 0.12      # the matched root's mean distance to the path while strafing past a target
+
+
 def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon, world):
     target, db, (action, slot) = world
     ob = straight_path(addon, target, 10.0)
@@ -301,6 +304,9 @@ def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon,
         error = np.degrees(np.abs(wrap(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
         assert error.mean() <= FACING_DEG, error.mean()
         assert not result.warnings
+        # the matched root keeps to the path while strafing (core.marks.TARGET_CORRECTION_FACTOR)
+        off_m = addon.core.metrics.distance_to_polyline(sim.root_position, result.path.points)[int(db.fps):]
+        assert off_m.mean() <= STRAFE_ROOT_PATH_M, off_m.mean()
     finally:
         bpy.data.objects.remove(car)
 
