@@ -2,8 +2,8 @@
 as a table (target, measured, limit), and a top-down figure of a directed path with its marks.
 
 Every bake goes through the bake operator on the sample scene (straight paths in front of
-the character, Constant speed); the timing figures are the matched root's (the keyed hips
-lead it by foot locking's body move, shown as its own row), the others are read back from
+the character, Constant speed); the timing figures are the matched root's and the keyed
+hips' (after foot locking's body move, their own row), the others are read back from
 Blender.
 
     python benchmarks/bench_directing.py [--output out/bench]      # this section alone
@@ -78,7 +78,7 @@ def run(addon, harness, db, target, output, log=print):
         rows += [("Three timing marks: frames late (worst, matched root)", max(abs(e) for e, _ in late), 2.0, "<="),
                  ("Three timing marks: metres off at the frame (worst, matched root)", max(m for _, m in late), 0.2,
                   "<="),
-                 ("Three timing marks: metres off at the frame (worst, keyed hips)", keyed, 0.3, "<=")]
+                 ("Three timing marks: metres off at the frame (worst, keyed hips)", keyed, 0.2, "<=")]
         figure_data = dict(path=result.path.points, hips=hips, marks=[(result.path.position_at(d), f"f{f}")
                                                                        for d, f in timing.items()])
         log(f"  timing: {late}")

@@ -17,7 +17,9 @@ HIPS_DROP_MAX_M = 0.06         # the hips go down at most this much so that plan
 HIPS_DROP_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that drop (it eases in and out)
 HIPS_SHIFT_MAX_M = 0.25        # the body moves at most this far (all passes together) toward a planted foot out of reach
 HIPS_SHIFT_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that move
-LANDING_FOLLOWS_SHIFT = 0.75  # a foot lands this share of the body's move toward the last plant along
+# (a larger share carries the move on from step to step: the body then sits ahead of or
+# behind the matched root along the whole walk, and misses timing marks by that much)
+LANDING_FOLLOWS_SHIFT = 0.25  # a foot lands this share of the body's move toward the last plant along
 HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about its toe tip (heel up)
 HEEL_RAISE_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of that turn
 KNEE_POLE_SMOOTHING_FRAMES = 2.0  # Gaussian sigma of the knee's direction (see _knee_pole)

@@ -11,7 +11,6 @@ from benchmarks import harness, path_suite
 FPS = 24
 ARRIVAL_FRAMES = 2.0           # the tolerances for a timing mark
 ARRIVAL_M = 0.2
-KEYED_ARRIVAL_M = 0.3          # the keyed hips (after foot locking's body move) at a timing mark's frame
 HOLD_S = 2.0
 HOLD_STILL_M_S = 0.3           # a hold: root speed under this ...
 HOLD_STILL_FOR_S = 1.5         # ... for at least this long
@@ -98,11 +97,10 @@ def test_three_timing_marks_are_met_within_two_frames_and_20_cm(addon, world):
                                            sim.root_position, path)
     for (distance, frame), (late_frames, off_m) in zip(frames.items(), late):
         assert abs(late_frames) <= ARRIVAL_FRAMES and off_m <= ARRIVAL_M, (distance, frame, late_frames, off_m)
-    # The keyed hips, read back: foot locking moves the body toward planted feet
-    # (core.footlock.HIPS_SHIFT_MAX_M), so they may lead the matched root a little.
+    # The keyed hips, read back (after foot locking's body move toward planted feet), too.
     for distance, frame in frames.items():
         off_m = np.linalg.norm(hips[frame - start] - path.position_at(distance))
-        assert off_m <= KEYED_ARRIVAL_M, (distance, frame, off_m)
+        assert off_m <= ARRIVAL_M, (distance, frame, off_m)
 
 
 def test_a_two_second_hold_stands_still_and_walks_on(addon, world):
