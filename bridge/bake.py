@@ -377,7 +377,8 @@ class BakeJob:
         sim, k = self.simulation, self.path.length / self.match_path.length
         position = self.start[0] + (sim.root_position - self.start[0]) * k      # world metres
         errors = core_marks.target_facing_errors_deg(np.asarray(sim.path_s) * k, position, sim.root_heading,
-                                                     core_marks.target_segments(self.request.marks, self.path.length))
+                                                     core_marks.target_segments(self.request.marks, self.path.length),
+                                                     fps=sim.fps)
         return [(mark, f"Mark {mark.number} faces '{mark.facing_target}' while travelling, but the clips kept it only "
                        f"within {error:.0f} deg on average (more than {core_marks.TARGET_FACING_LIMIT_DEG:.0f}): the "
                        f"database lacks such sideways or backward motion there")

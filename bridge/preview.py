@@ -42,6 +42,11 @@ def _attribute_hash(attributes, name):
     return _array_hash(attribute.data, key, width, dtype)
 
 
+def _scene_fps(settings):
+    render = settings.id_data.render
+    return render.fps / render.fps_base
+
+
 def path_signature(ob, settings):
     """A cheap key that changes when the path the bake would follow changes: the object,
     its transform, the speed and facing settings, the database and, per visible layer /
@@ -50,7 +55,7 @@ def path_signature(ob, settings):
     modifiers are not tracked."""
     key = [ob.name, ob.type, _matrix_key(ob.matrix_world), settings.speed_mode, settings.direction_mode,
            round(settings.speed, 6), round(settings.drawn_speed_scale, 6), settings.database_key,
-           settings.frame_start, request.marks_of(ob, settings.frame_start)]      # the marks re-time the path
+           settings.frame_start, request.marks_of(ob, settings.frame_start, _scene_fps(settings))]   # the marks re-time the path
     if ob.type == 'GREASEPENCIL':
         for layer in ob.data.layers:
             frame = layer.current_frame()

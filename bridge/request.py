@@ -132,26 +132,51 @@ def _location_curves(ob):
     return {fc.array_index: fc for fc in curves if fc.data_path == "location" and not fc.mute}
 
 
-def ground_xy_at(ob, frame):
+TRACK_MAX_FRAMES = 20_000       # a moving facing target is sampled at most this many frames after Frame Start
+
+
+def _simple_curves(ob):
+    """The location F-curves of an object moved only by its own action's keys, else {}."""
+    ad = ob.animation_data
+    simple = (ob.parent is None and not len(ob.constraints)
+              and (ad is None or (not len(ad.nla_tracks) and not len(ad.drivers))))
+    return _location_curves(ob) if simple else {}
+
+
+def ground_track(ob, frame_start, scene_fps):
+    """((seconds from Frame Start, x, y), ...) of an object moved by its own location keys
+    (see ground_xy_at), once per scene frame from Frame Start to its last key (it stays
+    there after); () for an object that does not move after Frame Start."""
+    curves = _simple_curves(ob)
+    last = max((fc.keyframe_points[-1].co[0] for fc in curves.values() if len(fc.keyframe_points)), default=None)
+    if last is None or last <= frame_start:
+        return ()
+    frames = np.arange(frame_start, min(int(np.ceil(last)), frame_start + TRACK_MAX_FRAMES) + 1)
+    xy = np.array([ground_xy_at(ob, int(f), curves) for f in frames])
+    if np.ptp(xy, axis=0).max() < 1e-6:
+        return ()
+    times = (frames - frame_start) / scene_fps
+    return tuple((float(t), float(x), float(y)) for t, (x, y) in zip(times, xy))
+
+
+def ground_xy_at(ob, frame, curves=None):
     """An object's world ground position (x, y) at scene `frame`, whatever the scene's
     current frame: an object moved by its own action's location keys (no parent, no
     constraints, no NLA or drivers) is read from its F-curves at `frame`; any other object
     where it is now (its world matrix: a parented, constrained or driven one at the current
     frame)."""
-    ad = ob.animation_data
-    simple = (ob.parent is None and not len(ob.constraints)
-              and (ad is None or (not len(ad.nla_tracks) and not len(ad.drivers))))
-    curves = _location_curves(ob) if simple else {}
+    curves = _simple_curves(ob) if curves is None else curves
     if not curves:
         return tuple(float(v) for v in ob.matrix_world.translation[:2])
     return tuple((float(curves[i].evaluate(frame)) if i in curves else float(ob.location[i]))
                  + float(ob.delta_location[i]) for i in (0, 1))
 
 
-def marks_of(path_object, frame_start):
+def marks_of(path_object, frame_start, scene_fps):
     """The marks of a path object (path_object.motion_matching_marks) as core Mark records
     in list order; a facing target's ground position is read at scene frame `frame_start`
-    (where the bake starts), see ground_xy_at."""
+    (where the bake starts), see ground_xy_at, and a keyed one's at each frame after it
+    (ground_track, scene_fps: frames per second)."""
     if path_object is None or not hasattr(path_object, "motion_matching_marks"):
         return ()
     marks = []
@@ -163,6 +188,7 @@ def marks_of(path_object, frame_start):
             gait=gait.upper() if gait.upper() in GAITS else gait, facing_mode=m.facing_mode,
             facing_target=target.name if target is not None else '',
             facing_target_xy=None if target is None else ground_xy_at(target, frame_start),
+            facing_target_track=() if target is None else ground_track(target, frame_start, scene_fps),
             facing_angle_rad=float(m.facing_angle)))
     return tuple(marks)
 
@@ -178,7 +204,7 @@ def from_scene(scene, cache_dir=None, **changes):
         use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s))
     fields.update(changes)
     fields.setdefault("pace_untimed", fields["facing"] == 'PACE' and fields["speed_mode"] == 'DRAWN')
-    fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"]))
+    fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"], fields["scene_fps"]))
     target = fields["target"]
     if target is not None and target.type == 'ARMATURE':
         fields.setdefault("target_bone_map", tuple(sorted(retarget.stored_map(target).items())))

@@ -57,7 +57,9 @@ class Mark:
     gait: 'AUTO', 'WALK', 'RUN', 'BACKWARD', 'SIDESTEP' or a clip tag, from here on.
     facing_mode: 'PATH', 'TARGET' or 'DIRECTION', from here on.
     facing_target: name of the object faced ('' for none); facing_target_xy: its ground
-        position (2,) at Frame Start, metres, or None.
+        position (2,) at Frame Start, metres, or None; facing_target_track: where a keyed
+        target moves, ((seconds from Frame Start, x, y), ...) once per scene frame up to its
+        last key (it stays there after), else () (it stays at facing_target_xy).
     facing_angle_rad: world facing for 'DIRECTION', radians, 0 = +X, counter-clockwise.
     """
     number: int
@@ -69,6 +71,7 @@ class Mark:
     facing_target: str = ''
     facing_target_xy: Optional[tuple] = None
     facing_angle_rad: float = 0.0
+    facing_target_track: tuple = ()
 
     @property
     def timed(self):
@@ -319,7 +322,7 @@ class MarkFacing:
 
     def __init__(self, inner, windows=(), turns=(), targets=()):
         self.inner, self.windows, self.turns, self.clock_s = inner, list(windows), list(turns), 0.0
-        self.targets = list(targets)            # ((from_m, to_m, (x, y)), ...) facing that point
+        self.targets = list(targets)            # ((from_m, to_m, (x, y), track or None), ...) facing that point
 
     def reset(self, position, heading):
         self.clock_s = 0.0
@@ -332,13 +335,14 @@ class MarkFacing:
     def directions(self, future, position, heading):
         directions = np.array(self.inner.directions(future, position, heading), dtype=np.float64)
         path_s = np.asarray(future.path_s, dtype=np.float64)
+        t = self.clock_s + np.asarray(future.times_s, dtype=np.float64)
         for lo_m, hi_m, angle in self.turns:
             inside = (path_s >= lo_m) & (path_s < hi_m)
             directions[inside] = rotated(directions[inside], angle)
-        for lo_m, hi_m, xy in self.targets:
+        for lo_m, hi_m, xy, track in self.targets:
             inside = (path_s >= lo_m) & (path_s < hi_m)
-            directions[inside] = toward(np.asarray(future.positions)[inside], xy, directions[inside])
-        t = self.clock_s + np.asarray(future.times_s, dtype=np.float64)
+            goal = xy if track is None else track_xy_at(track, t[inside])
+            directions[inside] = toward(np.asarray(future.positions)[inside], goal, directions[inside])
         for arrive_s, leave_s, angle in self.windows:
             inside = (t >= arrive_s) & (t <= leave_s)
             directions[inside] = (np.cos(angle), np.sin(angle))
@@ -394,6 +398,22 @@ def target_segments(marks, length_m):
                  if m.facing_mode == 'TARGET' and m.facing_target_xy is not None and end > m.distance_m)
 
 
+def track_xy_at(track, times_s):
+    """(K, 2) positions of a track ((T,) seconds, (T, 2) metres) at times_s (K,), linear
+    between its samples and held before the first and after the last."""
+    times, xy = track
+    t = np.asarray(times_s, dtype=np.float64)
+    return np.stack([np.interp(t, times, xy[:, 0]), np.interp(t, times, xy[:, 1])], axis=-1)
+
+
+def track_of(mark):
+    """The mark's facing target track as ((T,) seconds, (T, 2) metres), or None."""
+    if not mark.facing_target_track:
+        return None
+    a = np.asarray(mark.facing_target_track, dtype=np.float64).reshape(-1, 3)
+    return a[:, 0], a[:, 1:]
+
+
 def toward(points_xy, target_xy, fallback):
     """Unit directions (K, 2) from points (K, 2) to target (2,); `fallback` (K, 2) at the target."""
     d = np.asarray(target_xy, dtype=np.float64) - np.asarray(points_xy, dtype=np.float64)
@@ -401,16 +421,20 @@ def toward(points_xy, target_xy, fallback):
     return np.where(n > 1e-6, d / np.maximum(n, 1e-12), fallback)
 
 
-def target_facing_errors_deg(path_s, positions_xy, headings, segments):
+def target_facing_errors_deg(path_s, positions_xy, headings, segments, fps=None):
     """[(mark, mean |facing error| in degrees)] over the frames whose progress path_s (T,)
-    lies in each target segment (positions (T, 2), headings (T,) radians)."""
+    lies in each target segment (positions (T, 2), headings (T,) radians); fps: the
+    frames' rate (a moving target's track is read at frame / fps seconds; None: where
+    the target is at Frame Start)."""
     out = []
     path_s = np.asarray(path_s)
     for lo, hi, xy, mark in segments:
         inside = (path_s >= lo) & (path_s < hi)
         if not np.any(inside):
             continue
-        d = np.asarray(xy) - np.asarray(positions_xy)[inside]
+        track = track_of(mark)
+        goal = xy if track is None or fps is None else track_xy_at(track, np.flatnonzero(inside) / fps)
+        d = np.asarray(goal) - np.asarray(positions_xy)[inside]
         error = np.arctan2(d[:, 1], d[:, 0]) - np.asarray(headings)[inside]
         out.append((mark, float(np.degrees(np.mean(np.abs((error + np.pi) % (2 * np.pi) - np.pi))))))
     return out
@@ -429,12 +453,20 @@ def directed(settings, facing, marks, path, match_path, origin_xy):
     k = match_path.length / path.length
     o = np.asarray(origin_xy, dtype=np.float64)
     segments = tuple((lo * k, hi * k, g) for lo, hi, g in gait_segments(marks, path.length))
-    targets = tuple((lo * k, hi * k, tuple(o + (np.asarray(xy) - o) * k)) for lo, hi, xy, _ in
-                    target_segments(marks, path.length))
+    targets = tuple((lo * k, hi * k, tuple(o + (np.asarray(xy) - o) * k), scaled_track(track_of(mark), o, k))
+                    for lo, hi, xy, mark in target_segments(marks, path.length))
     settings = replace(settings, follow_clock=follows_clock(marks), end_facing_rad=end_facing_rad(path, marks),
                        tag_segments=tuple((lo, hi, gait_tag(g)) for lo, hi, g in segments),
-                       correction_segments=tuple((lo, hi, TARGET_CORRECTION_FACTOR) for lo, hi, _ in targets))
+                       correction_segments=tuple((lo, hi, TARGET_CORRECTION_FACTOR) for lo, hi, _, _ in targets))
     windows, turns = hold_facings(match_path, marks), facing_turns(segments)
     if windows or turns or targets:
         facing = MarkFacing(facing or FacingModel(), windows, turns, targets)
     return settings, facing
+
+
+def scaled_track(track, origin_xy, k):
+    """A track ((T,), (T, 2)) scaled by k about origin_xy (2,) (capture space), or None."""
+    if track is None:
+        return None
+    times, xy = track
+    return times, origin_xy + (xy - origin_xy) * k

@@ -309,6 +309,45 @@ def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon,
         bpy.data.objects.remove(car)
 
 
+def test_a_moving_facing_target_is_faced_where_it_is_at_each_frame(addon, world):
+    """A target keyed to walk alongside, 3 m to the left: faced where it is at each frame
+    (its position at Frame Start would be behind the character soon)."""
+    target, db, (action, slot) = world
+    scene = bpy.context.scene
+    ob = straight_path(addon, target, 10.0)
+    position, heading = harness.character_start(addon, target)
+    start = scene.motion_matching.frame_start
+    car = bpy.data.objects.new("Escort", None)
+    scene.collection.objects.link(car)
+    ends = path_suite.place(np.array([[1.0, 3.0], [9.0, 3.0]]), position, heading)
+    span = int(round(8.0 / 1.4 * FPS))                          # along with the walk at 1.4 m/s
+    for frame, xy in ((start, ends[0]), (start + span, ends[1])):
+        car.location = (*xy, 0.0)
+        car.keyframe_insert("location", frame=frame)
+    for fc in car.animation_data.action.layers[0].strips[0].channelbag(car.animation_data.action_slot).fcurves:
+        for key in fc.keyframe_points:
+            key.interpolation = 'LINEAR'
+    try:
+        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = target.animation_data.action
+        result = addon.bridge.bake.result_for(baked.name)
+        facing = read_back_heading(target, db, baked)
+        hips, _ = harness.read_back(target, baked, db.bone_names, [])
+        target.animation_data.action, target.animation_data.action_slot = action, slot
+        sim = result.simulation
+        frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
+        k = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
+        share = np.clip(k / span, 0.0, 1.0)[:, None]
+        car_xy = ends[0] + (ends[1] - ends[0]) * share               # where the car is at each frame
+        to_car = car_xy - hips[k, db.roles["hips"], :2]
+        error = np.degrees(np.abs(wrap(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
+        assert error.mean() <= FACING_DEG, error.mean()
+        assert not result.warnings, result.warnings
+    finally:
+        bpy.data.objects.remove(car)
+
+
 def test_an_animated_facing_target_is_read_at_frame_start_whatever_the_current_frame(addon, world):
     target, db, (action, slot) = world
     scene = bpy.context.scene
@@ -327,7 +366,7 @@ def test_an_animated_facing_target_is_read_at_frame_start_whatever_the_current_f
         roots = []
         for frame in (start + 150, start):
             scene.frame_set(frame)
-            marks = addon.bridge.request.marks_of(ob, start)
+            marks = addon.bridge.request.marks_of(ob, start, FPS)
             assert np.allclose(marks[0].facing_target_xy, there[0], atol=1e-4), (frame, marks[0].facing_target_xy)
             assert bpy.ops.motion_matching.bake() == {'FINISHED'}
             baked = target.animation_data.action

@@ -115,3 +115,19 @@ def test_a_target_segment_runs_to_the_next_mark_with_a_facing_and_faces_the_targ
     errors = M.target_facing_errors_deg([2.0, 3.0], [[5.0, 0.0], [4.0, 3.0]], [np.pi / 2, 0.0],
                                         M.target_segments(marks, 10.0))
     assert errors[0][1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_moving_target_is_faced_where_its_track_is_at_each_time():
+    track = ((0.0, 0.0, 3.0), (2.0, 4.0, 3.0))                  # 2 m/s along +x, 3 m to the left
+    moving = mark(1, 0.0, facing_mode='TARGET', facing_target='Car', facing_target_xy=(0.0, 3.0),
+                  facing_target_track=track)
+    times, xy = M.track_of(moving)
+    assert np.allclose(M.track_xy_at((times, xy), [-1.0, 1.0, 5.0]), [[0.0, 3.0], [2.0, 3.0], [4.0, 3.0]])
+    # walking along x at 2 m/s facing +y: the moving target is always straight left
+    fps, positions = 10.0, np.c_[np.linspace(0.0, 3.8, 20), np.zeros(20)]
+    segments = M.target_segments((moving,), 10.0)
+    path_s = positions[:, 0]
+    (_, error), = M.target_facing_errors_deg(path_s, positions, np.full(20, np.pi / 2), segments, fps=fps)
+    assert error == pytest.approx(0.0, abs=1e-6)
+    (_, static), = M.target_facing_errors_deg(path_s, positions, np.full(20, np.pi / 2), segments)
+    assert static > 20.0                                        # where it was at Frame Start: behind
