@@ -259,15 +259,29 @@ class Interrupt:
 
         def handler(signum, frame):
             cls.requested = True
-            innermost = frame
-            while frame is not None and frame.f_code.co_filename.startswith(foreign_dir):
+            stack = []
+            while frame is not None:
+                stack.append(frame)
                 frame = frame.f_back
-            if frame is innermost:
+            # Blender prints and swallows an error raised in a handler it calls (the live
+            # re-bake's depsgraph handler, say): raise above the outermost such call.
+            called = _blender_handler_codes()
+            ours = 1 + max((i for i, f in enumerate(stack) if f.f_code in called), default=-1)
+            while ours < len(stack) and stack[ours].f_code.co_filename.startswith(foreign_dir):
+                ours += 1
+            if ours == 0:
                 raise Interrupted("interrupted (Ctrl-C)")
-            if frame is not None:                 # back in our code: raise there
-                frame.f_trace = raise_here
+            if ours < len(stack):                 # back in our code: raise there
+                stack[ours].f_trace = raise_here
                 sys.settrace(lambda *_: None)
         signal.signal(signal.SIGINT, handler)
+
+
+def _blender_handler_codes():
+    """The code objects of the functions in bpy.app.handlers' lists (Blender calls them)."""
+    import bpy
+    lists = (getattr(bpy.app.handlers, name) for name in dir(bpy.app.handlers) if not name.startswith("_"))
+    return {getattr(h, "__code__", None) for handlers in lists if isinstance(handlers, list) for h in handlers}
 
 
 def temporary_beside(path, suffix):

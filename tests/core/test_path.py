@@ -194,10 +194,10 @@ def test_gentle_slope_is_not_a_vertical_stroke():
     assert p.length == pytest.approx(3.0)
 
 
-def test_piecewise_linear_matches_the_degree_1_spline_and_does_not_scan():
+def test_piecewise_linear_matches_the_degree_1_spline():
     """Path.position_at / tangent_at run every frame: the same values as scipy's degree-1
-    BSpline (which walks its knots linearly), at a cost that does not grow with the path."""
-    import time
+    BSpline (which walks its knots linearly; the cost against path length is measured by
+    benchmarks/bench_scale_path.py, not timed here)."""
     from scipy.interpolate import make_interp_spline
     rng = np.random.default_rng(3)
     x = np.r_[0.0, np.cumsum(rng.uniform(0.01, 0.1, 4999))]
@@ -207,12 +207,3 @@ def test_piecewise_linear_matches_the_degree_1_spline_and_does_not_scan():
     np.testing.assert_allclose(f(q), g(q), atol=1e-12)
     np.testing.assert_allclose(np.array([f(s) for s in q[::97]]), g(q[::97]), atol=1e-12)
     assert f(q.reshape(-1, 2)).shape == (len(q) // 2, 2, 2) and f(1.0).shape == (2,)
-    timings = []
-    for n in (500, 500_000):
-        knots = np.linspace(0.0, 0.05 * n, n)
-        h = path.PiecewiseLinear(knots, np.zeros((n, 2)))
-        started = time.perf_counter()
-        for s in np.linspace(0.9, 1.0, 300) * knots[-1]:
-            h(s)
-        timings.append(time.perf_counter() - started)
-    assert timings[1] < 3.0 * timings[0] + 0.01, timings
