@@ -117,6 +117,9 @@ def run(addon, harness, db, target, output, log=print):
                                          car=np.asarray(car.location[:2]))
             rows.append(("Facing target while strafing: mean path error (m, keyed hips)",
                          float(result.figures["path_error_mean_m"]), goals.PATH_ERROR_MEAN_M, "<="))
+            root_off = addon.core.metrics.distance_to_polyline(sim.root_position, result.path.points)[int(db.fps):]
+            rows.append(("Facing target while strafing: mean path error (m, matched root)",
+                         float(root_off.mean()), goals.PATH_ERROR_MEAN_M, "<="))
         finally:
             bpy.data.objects.remove(car)
         # 5. a live re-bake of a 10 s path, through the handler
