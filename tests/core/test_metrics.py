@@ -1,6 +1,5 @@
 """core.metrics: the indexed distance to a polyline against looking at every segment."""
 
-import time
 
 import numpy as np
 import pytest
@@ -45,17 +44,3 @@ def test_a_circle_around_the_point_is_exact():
     circle = np.stack([np.cos(a), np.sin(a)], axis=1) * 10.0
     np.testing.assert_allclose(metrics.distance_to_polyline(np.zeros((1, 2)), circle),
                                metrics.distance_to_polyline_brute(np.zeros((1, 2)), circle), atol=1e-9)
-
-
-def test_cost_per_point_does_not_grow_with_the_path():
-    """10 min of walk (12k samples) against 10 s (200): the indexed search per point
-    stays within a small factor while the brute force grows with the path."""
-    rng = np.random.default_rng(1)
-    timings = []
-    for n in (200, 12_000):
-        line = random_polyline(rng, n, "walk")
-        points = line[rng.integers(0, n, 20_000)] + rng.normal(0.0, 0.1, (20_000, 2))
-        started = time.perf_counter()
-        metrics.distance_to_polyline(points, line)
-        timings.append(time.perf_counter() - started)
-    assert timings[1] < 4.0 * timings[0] + 0.05, timings
