@@ -446,9 +446,7 @@ def test_escape_in_the_live_session_turns_live_off_and_stops_the_rebakes(addon, 
         addon.bridge.paths.write_stroke(ob, path_suite.place(np.c_[x, np.zeros_like(x)], position, heading))
         bpy.context.view_layer.update()
         assert target.animation_data.action == first                # stopped: no bake after Esc
-        settings.live = True                                       # a session seeing Live off ends, letting the event through
-        later = Session()
-        settings.live = False
+        later = Session()                                          # a session seeing Live off ends, letting the event through
         assert later.modal(context, SimpleNamespace(type='ESC', value='PRESS')) == {'CANCELLED', 'PASS_THROUGH'}
     finally:
         settings.live = False
