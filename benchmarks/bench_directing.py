@@ -57,6 +57,47 @@ def operator_bake(addon, harness, db, target):
     return heads[:, i["hips"], :2], np.arctan2(across[:, 0], -across[:, 1]), result
 
 
+def retime(action, factor):
+    """The action's keys (and handles) moved to frame 1 + (frame - 1) * factor."""
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                for fc in bag.fcurves:
+                    for name in ("co", "handle_left", "handle_right"):
+                        values = np.empty(2 * len(fc.keyframe_points))
+                        fc.keyframe_points.foreach_get(name, values)
+                        values[0::2] = 1.0 + (values[0::2] - 1.0) * factor
+                        fc.keyframe_points.foreach_set(name, values)
+                    fc.update()
+
+
+def continuation(addon, harness, db, target, frame_start=40):
+    """(largest joint acceleration relative to the hips over frames frame_start - 3 ..
+    frame_start + 3, the walk's own largest) m/s^2 of a bake continuing a captured walk
+    (retimed to its capture rate: Import Mocap keys one captured frame per scene frame)."""
+    import bpy
+    scene = bpy.context.scene
+    settings = scene.motion_matching
+    walker = harness.make_character("Walker", clip="Male2_B3_Walk.bvh")
+    fps = scene.render.fps / scene.render.fps_base
+    try:
+        walk = walker.animation_data.action
+        retime(walk, fps / float(walker[addon.bridge.armature.SOURCE_FPS_PROP]))
+        hips = db.roles["hips"]
+        own, _ = harness.read_back(walker, walk, db.bone_names, [])
+        settings.frame_start, settings.use_foot_locking = frame_start, True
+        straight(addon, harness, walker, 8.0, name="Continued Path")
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = walker.animation_data.action
+        heads, _ = harness.read_back(walker, baked, db.bone_names, [])
+        j = frame_start - int(baked.frame_range[0])
+        acceleration = addon.core.metrics.max_joint_acceleration
+        return acceleration(heads[j - 4:j + 5], hips, fps), acceleration(own, hips, fps)
+    finally:
+        settings.target, settings.frame_start = target, 1
+        bpy.data.objects.remove(walker)
+
+
 def run(addon, harness, db, target, output, log=print):
     """{'rows': [(target, measured, limit, met)], 'figure': file name} of this run."""
     import bpy
@@ -140,6 +181,10 @@ def run(addon, harness, db, target, output, log=print):
             if live_action is not None and live_action != action and live_action.get(addon.bridge.live.LIVE_MARK):
                 bpy.data.actions.remove(live_action)
         rows.append(("Live re-bake of a 10 s path (s, noisy)", float(seconds or np.nan), 0.5, "<="))
+        # 6. continuing a walk at Frame Start 40 (foot locking on)
+        join, own = continuation(addon, harness, db, target)
+        rows.append(("Continuing a walk: max joint acceleration across the join (m/s^2, relative to "
+                     "the hips; limit: the walk's own)", join, round(own, 1), "<="))
     finally:
         settings.speed_mode, settings.frame_start, settings.use_foot_locking = saved
     out = dict(rows=[(t, float(m), float(limit), op, bool(m <= limit if op == "<=" else m >= limit))

@@ -15,7 +15,8 @@ STAND_CLIP_FRACTION = 0.9    # a clip standing this much of its frames is a capt
 STAND_BLEND_FRAMES = 4.0     # Gaussian sigma: standing toes go onto the captured stand's floor over this
 HIPS_DROP_MAX_M = 0.06         # the hips go down at most this much so that planted feet reach the floor
 HIPS_DROP_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that drop (it eases in and out)
-HIPS_SHIFT_MAX_M = 0.25        # the body moves at most this far (all passes together) toward a planted foot out of reach
+HIPS_SHIFT_MAX_M = 0.25        # the body moves at most this far (all passes together) toward an
+                               # out-of-reach planted foot
 HIPS_SHIFT_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that move
 # (a larger share carries the move on from step to step: the body then sits ahead of or
 # behind the matched root along the whole walk, and misses timing marks by that much)
