@@ -391,8 +391,9 @@ TARGET_CORRECTION_FACTOR = 2.5   # facing a target, the root's pull toward the p
 
 def target_segments(marks, length_m):
     """((from_m, to_m, (x, y), mark), ...): each 'TARGET' mark's stretch of the path, up to
-    the next mark with a facing of its own ('TARGET' or 'DIRECTION') or the end."""
-    facing = [m for m in along_path(marks) if m.facing_mode in ('TARGET', 'DIRECTION')]
+    the next mark (every mark sets the facing from its distance on, 'PATH' included, as
+    every mark sets the gait) or the end."""
+    facing = along_path(marks)
     ends = [m.distance_m for m in facing[1:]] + [length_m]
     return tuple((float(m.distance_m), float(end), tuple(m.facing_target_xy), m) for m, end in zip(facing, ends)
                  if m.facing_mode == 'TARGET' and m.facing_target_xy is not None and end > m.distance_m)

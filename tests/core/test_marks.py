@@ -107,11 +107,15 @@ def test_gait_segments_run_from_a_gait_mark_to_the_next_and_turn_the_facing():
     assert np.allclose(turned, [[0.0, -1.0]])
 
 
-def test_a_target_segment_runs_to_the_next_mark_with_a_facing_and_faces_the_target():
+def test_a_target_segment_runs_to_the_next_mark_and_faces_the_target():
+    """Every mark sets the facing from its distance on: a later 'PATH' mark (the default)
+    ends the stretch, as a later 'AUTO' mark ends a gait."""
     marks = (mark(1, 1.0, facing_mode='TARGET', facing_target='Car', facing_target_xy=(5.0, 3.0)),
              mark(2, 4.0, frame=0), mark(3, 7.0, facing_mode='DIRECTION', facing_angle_rad=1.0))
     (lo, hi, xy, m), = M.target_segments(marks, 10.0)
-    assert (lo, hi, xy, m.number) == (1.0, 7.0, (5.0, 3.0), 1)
+    assert (lo, hi, xy, m.number) == (1.0, 4.0, (5.0, 3.0), 1)
+    (lo, hi, _, _), = M.target_segments(marks[:1] + marks[2:], 10.0)
+    assert (lo, hi) == (1.0, 7.0)
     errors = M.target_facing_errors_deg([2.0, 3.0], [[5.0, 0.0], [4.0, 3.0]], [np.pi / 2, 0.0],
                                         M.target_segments(marks, 10.0))
     assert errors[0][1] == pytest.approx(0.0, abs=1e-9)
