@@ -79,8 +79,8 @@ class MatchSettings:
     # only (the path asks for a walk and a walk plays): a run's plants are short, and
     # delaying its jumps made pops (run_20m, slow_then_fast's stop).
     plant_shift_m: float = 0.05
-    plant_wait_s: float = 0.0             # off: 0.3 s cut the worst plant drift (off-path start 0.52 -> 0.30 m,
-                                          # figure-8 0.17 -> 0.09 m) but its delayed jumps made pops (176 m/s^2)
+    plant_wait_s: float = 0.0             # off: foot locking holds planted toes (core.footlock), and the
+                                          # delayed jumps made pops
     # follow_clock: the future (and the speed the gait cost reads) starts where the path's
     # own timing is at the current time, not where the character is (timing marks and
     # holds, core.marks): a late character catches up and a hold ends on time.
