@@ -102,19 +102,19 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             return {'CANCELLED'}
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
+        running = False
         try:
-            if self.step_for(context, self._steps, STEP_BUDGET_S):
+            running = self.step_for(context, self._steps, STEP_BUDGET_S)
+            if running:
                 return {'RUNNING_MODAL'}
             self.end_modal(context)
             return self._finish(context, self._job)
         except MotionMatchingError as e:
-            self._steps.close()
-            self.end_modal(context)
             return self._fail(e)
-        except Exception:
-            self._steps.close()           # an unexpected failure still ends the timer and progress bar
-            self.end_modal(context)
-            raise
+        finally:
+            if not running:               # any failure too: the timer and progress bar end
+                self._steps.close()       # (a half-written action is removed)
+                self.end_modal(context)
 
 
 classes = (MOTION_MATCHING_OT_bake,)

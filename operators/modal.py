@@ -28,8 +28,12 @@ class ModalProgress:
         return {'RUNNING_MODAL'}
 
     def end_modal(self, context):
+        """Remove the timer, progress bar and status text (once: later calls do nothing)."""
+        if self._timer is None:
+            return
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
+        self._timer = None
         wm.progress_end()
         context.workspace.status_text_set(None)
 

@@ -247,11 +247,13 @@ class Interrupt:
     is raised instead as soon as control is back in the add-on's or this script's code.
     Outputs are only renamed into place at the very end, so an interrupted run leaves none."""
     requested = False
+    raised = ()            # the error type the handler raises, once installed (for main's except)
 
     @classmethod
     def install(cls, error_type, foreign_dir):
         class Interrupted(error_type):
             pass
+        cls.raised = (Interrupted,)
 
         def raise_here(frame, event, arg):
             sys.settrace(None)
@@ -619,10 +621,8 @@ def main(argv=None):
         if not Interrupt.requested:
             print(f"batch_bake: error: {e}", file=sys.stderr, flush=True)
             return 1
-    except Exception as e:       # a bug: still one error line and a failure status, no traceback
-        if not Interrupt.requested:
-            print(f"batch_bake: error: unexpected {type(e).__name__}: {e}", file=sys.stderr, flush=True)
-            return 1
+    except Interrupt.raised:     # Ctrl-C raised in this script's own code, outside an operator
+        pass
     if Interrupt.requested:
         print("batch_bake: error: interrupted (Ctrl-C); no output was written", file=sys.stderr, flush=True)
         return 130
