@@ -25,10 +25,6 @@ TIMING_MARKS_S = {3.0: 59 / 24, 7.0: 129 / 24, 11.0: 199 / 24}   # metres along 
 FIGURE = "directing_topdown.png"
 
 
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
 def straight(addon, harness, target, length_m, marks=(), name="Directed Path"):
     import bpy
     position, heading = harness.character_start(addon, target)
@@ -152,7 +148,7 @@ def run(addon, harness, db, target, output, log=print):
             frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
             k = np.clip(np.round(frames / db.fps * fps).astype(int), 0, len(facing) - 1)
             to_car = np.asarray(car.location[:2]) - hips[k]
-            error = np.degrees(np.abs(_wrap(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
+            error = np.degrees(np.abs(addon.core.features.wrap_angle(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
             rows.append(("Facing target while strafing: mean error (deg)", float(error.mean()), 20.0, "<="))
             figure_data["strafe"] = dict(path=result.path.points, hips=hips, facing=facing,
                                          car=np.asarray(car.location[:2]))

@@ -376,16 +376,9 @@ def plot(result, path, scale_path=None):
     have_path = bool(scale_path and scale_path.get("rows"))
     fig, axes = plt.subplots(1, 2 if have_path else 1, figsize=(10 if have_path else 5.5, 4), squeeze=False)
     if have_path:
-        ax = axes[0, 0]
-        for mode in sorted({r["mode"] for r in scale_path["rows"]}):
-            per = [r for r in scale_path["rows"] if r["mode"] == mode]
-            ax.loglog([r["duration_s"] for r in per], [r.get("run_cpu_ms_per_frame", r.get("cpu_ms_per_frame"))
-                                                       for r in per], "o-", label=f"bake {mode} (CPU ms/frame)")
-        ax.set_xlabel("drawn path duration (s)")
-        ax.set_ylabel("cost")
-        ax.set_title("against path length")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
+        import bench_scale_path
+        bench_scale_path.draw_cost_against_length(axes[0, 0], scale_path["rows"])
+        axes[0, 0].set_title("against path length")
     ax = axes[0, -1]
     rows = result["rows"]
     frames = [r["frames"] for r in rows]

@@ -189,19 +189,26 @@ def table_lines(result):
     return lines
 
 
+def draw_cost_against_length(ax, rows):
+    """Log-log lines on `ax` of the bake's CPU ms per frame against the drawn duration (s),
+    one per facing model (rows: this benchmark's result rows)."""
+    for mode in sorted({r["mode"] for r in rows}):
+        per = [r for r in rows if r["mode"] == mode]
+        ax.loglog([r["duration_s"] for r in per], [r["run_cpu_ms_per_frame"] for r in per], "o-",
+                  label=f"bake {mode} (CPU ms/frame)")
+    ax.set_xlabel("drawn path duration (s)")
+    ax.set_ylabel("bake CPU ms per frame (after set-up)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+
+
 def plot(result, path):
     """Log-log plot of ms per frame against drawn duration, one line per facing model."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for mode in sorted({r["mode"] for r in result["rows"]}):
-        per = [r for r in result["rows"] if r["mode"] == mode]
-        ax.loglog([r["duration_s"] for r in per], [r["run_cpu_ms_per_frame"] for r in per], "o-", label=mode)
-    ax.set_xlabel("drawn path duration (s)")
-    ax.set_ylabel("bake CPU ms per frame (after set-up)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    draw_cost_against_length(ax, result["rows"])
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

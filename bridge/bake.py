@@ -235,13 +235,6 @@ def about_start(position_xy, scale):
     return m
 
 
-def to_world(positions, position_xy, scale):
-    """Capture-size positions (..., 3) -> world: scaled by `scale` about the ground point position_xy."""
-    out = np.asarray(positions, dtype=np.float64) * scale
-    out[..., :2] += np.asarray(position_xy, dtype=np.float64)[:2] * (1.0 - scale)
-    return out
-
-
 def check_start_on_path(path, position, request):
     """BakeError when the character at `position` (2,) cannot start along `path` (world):
     farther than request.max_start_distance_m from where its progress starts (the path's
@@ -441,7 +434,8 @@ class BakeJob:
             timings["foot_locking"] = _lap(clock)
             yield 0.4
         if self.retarget is None and self.object_scale != 1.0:
-            baked = replace(baked, world_positions=to_world(baked.world_positions, self.start[0], self.object_scale))
+            baked = replace(baked, world_positions=core_retarget.scaled_about(baked.world_positions, self.start[0],
+                                                                         self.object_scale))
         clock = time.perf_counter()
         figures = self.figures(baked)
         timings["figures"] = _lap(clock)

@@ -435,9 +435,7 @@ class Retargeter:
 
     def to_world_space(self, positions, origin_xy):
         """Capture-space positions (..., 3) -> world: scaled by k about (origin, floor z = 0)."""
-        out = positions * self.scale
-        out[..., :2] += np.asarray(origin_xy) * (1.0 - self.scale)
-        return out
+        return scaled_about(positions, origin_xy, self.scale)
 
     def transfer(self, source_rot, source_pos, origin_xy, rows=None, fps=30.0):
         """BakedMotion on the keyed target bones (self.skeleton: hips first): pose-bone
@@ -495,6 +493,13 @@ class _LegData:
     toe_height: np.ndarray
 
 
+def scaled_about(positions, origin_xy, scale):
+    """Positions (..., 3) scaled by `scale` about the ground point origin_xy (2,) (floor z = 0)."""
+    out = np.asarray(positions, dtype=np.float64) * scale
+    out[..., :2] += np.asarray(origin_xy, dtype=np.float64)[:2] * (1.0 - scale)
+    return out
+
+
 def path_in_capture_space(path, origin_xy, scale):
     """A core.path.Path scaled by 1/scale about origin_xy (positions, arc lengths, speeds)."""
     from .path import Path
@@ -503,7 +508,6 @@ def path_in_capture_space(path, origin_xy, scale):
     o = np.asarray(origin_xy, dtype=np.float64)
     return Path(points=o + (path.points - o) / scale, arclength=path.arclength / scale, speed=path.speed / scale,
                 timed=path.timed, length=path.length / scale)
-
 
 
 def differs_only_in_rest(reference, other, tolerance_m=1e-3):

@@ -24,16 +24,20 @@ def path_object(context):
     return ob
 
 
-def has_marks(context):
-    """Whether the scene's path has marks (the poll of the operators on the active mark)."""
-    ob = context.scene.motion_matching.path if context.scene else None
-    return ob is not None and len(ob.motion_matching_marks) > 0
+class ActiveMarkOperator:
+    """Mixin of the operators on the path's active mark: they need a path with marks."""
+    bl_options = {'REGISTER', 'UNDO'}
 
+    @classmethod
+    def poll(cls, context):
+        ob = context.scene.motion_matching.path if context.scene else None
+        return ob is not None and len(ob.motion_matching_marks) > 0
 
-def active_mark(context):
-    """(path object, index of its active mark, clamped to the list)."""
-    ob = context.scene.motion_matching.path
-    return ob, min(ob.motion_matching_marks_index, len(ob.motion_matching_marks) - 1)
+    @staticmethod
+    def active_mark(context):
+        """(path object, index of its active mark, clamped to the list)."""
+        ob = context.scene.motion_matching.path
+        return ob, min(ob.motion_matching_marks_index, len(ob.motion_matching_marks) - 1)
 
 
 class MOTION_MATCHING_OT_add_mark(bpy.types.Operator):
@@ -73,38 +77,28 @@ class MOTION_MATCHING_OT_add_mark(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class MOTION_MATCHING_OT_remove_mark(bpy.types.Operator):
+class MOTION_MATCHING_OT_remove_mark(ActiveMarkOperator, bpy.types.Operator):
     """Remove the active mark of the path"""
     bl_idname = "motion_matching.remove_mark"
     bl_label = "Remove Mark"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    @classmethod
-    def poll(cls, context):
-        return has_marks(context)
 
     def execute(self, context):
-        ob, index = active_mark(context)
+        ob, index = self.active_mark(context)
         marks = ob.motion_matching_marks
         marks.remove(index)
         ob.motion_matching_marks_index = max(0, min(index, len(marks) - 1))
         return {'FINISHED'}
 
 
-class MOTION_MATCHING_OT_move_mark(bpy.types.Operator):
+class MOTION_MATCHING_OT_move_mark(ActiveMarkOperator, bpy.types.Operator):
     """Move the active mark along the path by Step metres (the list stays in path order)"""
     bl_idname = "motion_matching.move_mark"
     bl_label = "Move Mark"
-    bl_options = {'REGISTER', 'UNDO'}
 
     step: FloatProperty(name="Step", default=0.5, unit='LENGTH', description="Metres along the path (negative: back)")
 
-    @classmethod
-    def poll(cls, context):
-        return has_marks(context)
-
     def execute(self, context):
-        ob, index = active_mark(context)
+        ob, index = self.active_mark(context)
         marks = ob.motion_matching_marks
         marks[index].distance = max(0.0, marks[index].distance + self.step)
         # keep the list in order along the path

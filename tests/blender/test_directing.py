@@ -6,7 +6,8 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import harness, path_suite
+from benchmarks import bench_directing, harness, path_suite
+from core.features import wrap_angle
 
 FPS = 24
 ARRIVAL_FRAMES = 2.0           # the issue's tolerances for a timing mark
@@ -184,17 +185,13 @@ def test_a_hold_turns_to_its_facing_and_the_end_faces_the_last_marks(addon, worl
     target.animation_data.action, target.animation_data.action_slot = action, slot
     arrive_s, leave_s, _ = addon.core.marks.hold_facings(result.path, result_marks(addon))[0]
     late_in_hold = slice(int((0.5 * (arrive_s + leave_s)) * FPS), int(leave_s * FPS))
-    error = np.degrees(np.abs(wrap(facing[late_in_hold] - hold_facing)))
+    error = np.degrees(np.abs(wrap_angle(facing[late_in_hold] - hold_facing)))
     assert error.mean() <= FACING_DEG, error.mean()
-    assert np.degrees(abs(wrap(facing[-1] - end_facing))) <= FACING_DEG
+    assert np.degrees(abs(wrap_angle(facing[-1] - end_facing))) <= FACING_DEG
 
 
 def result_marks(addon):
     return addon.bridge.request.from_scene(bpy.context.scene).marks
-
-
-def wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def circular_mean_deg(angles):
@@ -216,8 +213,8 @@ def test_backward_and_sidestep_segments_play_those_clips_facing_away_from_the_tr
     inside = (sim.path_s > 6.0) & (sim.path_s < 10.0)          # at the database rate
     frames = np.flatnonzero(inside)
     scene_frames = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
-    relative = wrap(facing[scene_frames] - heading)
-    assert abs(wrap(np.radians(circular_mean_deg(relative) - facing_deg))) <= np.radians(FACING_DEG), \
+    relative = wrap_angle(facing[scene_frames] - heading)
+    assert abs(wrap_angle(np.radians(circular_mean_deg(relative) - facing_deg))) <= np.radians(FACING_DEG), \
         circular_mean_deg(relative)
     tag = gait.lower()
     played = np.mean([tag in db.clip_tags[c] for c in db.clip_index[sim.rows[inside]]])
@@ -280,26 +277,40 @@ def test_the_batch_bake_takes_marks_in_its_json_path(addon, world, tmp_path):
 STRAFE_ROOT_PATH_M = 0.12      # the matched root's mean distance to the path while strafing past a target
 
 
-def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon, world):
+def strafe_past(addon, world, ob, car):
+    """Bake `ob` with a mark at 1 m facing `car`, read back; (BakeResult, the scene frames
+    k (K,) while 1.5-9 m along, hips (K, 2) and facing (K,) radians there)."""
     target, db, (action, slot) = world
+    add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    baked = target.animation_data.action
+    result = addon.bridge.bake.result_for(baked.name)
+    facing = read_back_heading(target, db, baked)
+    heads, _ = harness.read_back(target, baked, db.bone_names, [])
+    target.animation_data.action, target.animation_data.action_slot = action, slot
+    sim = result.simulation
+    frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
+    k = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
+    return result, k, heads[k, db.roles["hips"], :2], facing[k]
+
+
+def facing_error_deg(toward_xy, hips_xy, facing):
+    """(K,) degrees between the facing (K,) and the direction from hips_xy (K, 2) to toward_xy."""
+    to = toward_xy - hips_xy
+    return np.degrees(np.abs(wrap_angle(np.arctan2(to[:, 1], to[:, 0]) - facing)))
+
+
+def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon, world):
+    target, db, _ = world
     ob = straight_path(addon, target, 10.0)
     position, heading = harness.character_start(addon, target)
     car = bpy.data.objects.new("Car", None)
     bpy.context.scene.collection.objects.link(car)
     car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)   # 3 m left of the middle
     try:
-        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
-        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-        baked = target.animation_data.action
-        result = addon.bridge.bake.result_for(baked.name)
-        facing = read_back_heading(target, db, baked)
-        hips, _ = harness.read_back(target, baked, db.bone_names, [])
-        target.animation_data.action, target.animation_data.action_slot = action, slot
+        result, k, hips, facing = strafe_past(addon, world, ob, car)
         sim = result.simulation
-        frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
-        k = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
-        to_car = np.asarray(car.location[:2]) - hips[k, db.roles["hips"], :2]
-        error = np.degrees(np.abs(wrap(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
+        error = facing_error_deg(np.asarray(car.location[:2]), hips, facing)
         assert error.mean() <= FACING_DEG, error.mean()
         assert not result.warnings
         # the matched root keeps to the path while strafing (core.marks.TARGET_CORRECTION_FACTOR)
@@ -312,7 +323,7 @@ def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon,
 def test_a_moving_facing_target_is_faced_where_it_is_at_each_frame(addon, world):
     """A target keyed to walk alongside, 3 m to the left: faced where it is at each frame
     (its position at Frame Start would be behind the character soon)."""
-    target, db, (action, slot) = world
+    target, db, _ = world
     scene = bpy.context.scene
     ob = straight_path(addon, target, 10.0)
     position, heading = harness.character_start(addon, target)
@@ -328,20 +339,10 @@ def test_a_moving_facing_target_is_faced_where_it_is_at_each_frame(addon, world)
         for key in fc.keyframe_points:
             key.interpolation = 'LINEAR'
     try:
-        add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
-        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-        baked = target.animation_data.action
-        result = addon.bridge.bake.result_for(baked.name)
-        facing = read_back_heading(target, db, baked)
-        hips, _ = harness.read_back(target, baked, db.bone_names, [])
-        target.animation_data.action, target.animation_data.action_slot = action, slot
-        sim = result.simulation
-        frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
-        k = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
+        result, k, hips, facing = strafe_past(addon, world, ob, car)
         share = np.clip(k / span, 0.0, 1.0)[:, None]
         car_xy = ends[0] + (ends[1] - ends[0]) * share               # where the car is at each frame
-        to_car = car_xy - hips[k, db.roles["hips"], :2]
-        error = np.degrees(np.abs(wrap(np.arctan2(to_car[:, 1], to_car[:, 0]) - facing[k])))
+        error = facing_error_deg(car_xy, hips, facing)
         assert error.mean() <= FACING_DEG, error.mean()
         assert not result.warnings, result.warnings
     finally:
@@ -475,20 +476,6 @@ def action_keys_before(action, frame):
     return out
 
 
-def retimed(action, factor):
-    """The action's keys (and handles) moved to frame 1 + (frame - 1) * factor."""
-    for layer in action.layers:
-        for strip in layer.strips:
-            for bag in strip.channelbags:
-                for fc in bag.fcurves:
-                    for name in ("co", "handle_left", "handle_right"):
-                        values = np.empty(2 * len(fc.keyframe_points))
-                        fc.keyframe_points.foreach_get(name, values)
-                        values[0::2] = 1.0 + (values[0::2] - 1.0) * factor
-                        fc.keyframe_points.foreach_set(name, values)
-                    fc.update()
-
-
 def hips_relative_acceleration(heads, hips):
     """(T - 2, B) m/s^2 of joints relative to the hips (as core.metrics.max_joint_acceleration)."""
     rel = heads - heads[:, hips][:, None]
@@ -502,7 +489,7 @@ def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, 
     walk = walker.animation_data.action
     # Import Mocap keys each of the clip's 120 captured frames on a frame of its own: at the
     # scene's 24 fps it would walk at a fifth of its speed; retimed, it walks as captured.
-    retimed(walk, FPS / 120.0)
+    bench_directing.retime(walk, FPS / 120.0)
     hips = db.roles["hips"]
     own, _ = harness.read_back(walker, walk, db.bone_names, [])
     own_max = hips_relative_acceleration(own, hips).max()
@@ -544,7 +531,7 @@ def test_a_facing_target_the_clips_cannot_keep_falls_back_to_the_path_and_says_s
         assert any("faces 'Car'" in w and "baked facing along the path there instead" in w for w in result.warnings)
         sim = result.simulation
         inside = (sim.path_s >= 2.0) & (sim.path_s < 8.0)
-        error = np.degrees(np.abs(wrap(sim.root_heading[inside] - heading)))
+        error = np.degrees(np.abs(wrap_angle(sim.root_heading[inside] - heading)))
         assert error.mean() <= FACING_DEG, error.mean()                     # along the path, not at the car
     finally:
         bpy.data.objects.remove(car)
