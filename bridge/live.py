@@ -18,6 +18,7 @@ from . import bake, preview, request
 
 LIVE_MARK = "motion_matching_live"                  # custom property on the actions live bakes made
 BEFORE_LIVE = "motion_matching_live_before"          # on such an action: the action the target had before
+LIVE_KEY = "motion_matching_live_key"                # on such an action: its signature's digest (key_digest)
 
 _state = {"key": None, "busy": False, "status": "", "seconds": None}
 
@@ -36,6 +37,11 @@ def signature(scene):
             request.match_settings(s), request.bone_map(s))
 
 
+def key_digest(key):
+    """The digest of a signature, the same in every session (saved on the live result)."""
+    return preview.stable_hash(repr(key).encode())
+
+
 def last_signature():
     """The signature of the last live bake (None before the first)."""
     return _state["key"]
@@ -44,6 +50,21 @@ def last_signature():
 def status():
     """(message, seconds of the last live bake or None) for the panel."""
     return _state["status"], _state["seconds"]
+
+
+def adopt(scene):
+    """A scene opened with Live on: when its target wears the live result of the scene as
+    it is now (the digest saved on it matches), that result is taken as the last live bake,
+    so nothing is baked until something changes; True then, else False (a stale result,
+    saved before its re-bake ran, or none: the caller bakes)."""
+    key = signature(scene)
+    target = scene.motion_matching.target
+    ad = target.animation_data if target is not None else None
+    action = ad.action if ad is not None else None
+    if key is not None and action is not None and action.get(LIVE_MARK) and action.get(LIVE_KEY) == key_digest(key):
+        _state.update(key=key, busy=False, status=f"Live: '{action.name}' (from the file)", seconds=None)
+        return True
+    return False
 
 
 def forget():
@@ -74,6 +95,7 @@ def rebake_if_changed(scene, cache_dir=None):
         return None
     result.action[LIVE_MARK] = True
     result.action[BEFORE_LIVE] = before.name if before is not None else ""
+    result.action[LIVE_KEY] = key_digest(key)
     if last_live is not None and last_live != result.action:
         bpy.data.actions.remove(last_live)
     seconds = time.perf_counter() - started

@@ -6,6 +6,8 @@ panels and draw callbacks can ask on every redraw; nothing here raises for a mis
 broken path or target.
 """
 
+import hashlib
+
 import numpy as np
 
 from ..core.errors import MotionMatchingError
@@ -17,13 +19,19 @@ _path_cache = {"key": None, "path": None, "error": None}
 _start_cache = {"key": None, "value": None}
 
 
+def stable_hash(data):
+    """A short hex digest of bytes, the same in every session (Python's hash() of bytes is
+    salted per process; a live key is saved with the file, bridge.live)."""
+    return hashlib.blake2b(data, digest_size=8).hexdigest()
+
+
 def _array_hash(collection, attribute, width, dtype=np.float32):
     n = len(collection)
     if n == 0:
         return 0
     values = np.empty(n * width, dtype)
     collection.foreach_get(attribute, values)
-    return hash(values.tobytes())
+    return stable_hash(values.tobytes())
 
 
 def _matrix_key(matrix):

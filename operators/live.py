@@ -6,7 +6,10 @@ the drawing at every step: the bake comes after the pen lifts), through a one-sh
 headless it bakes at once. Turning Live off, or Esc, stops it: turning Live on in the UI
 starts a modal live session (MOTION_MATCHING_OT_live_session, a window handler that lets
 every event through and only waits for Esc, which turns Live off; it ends by itself when
-Live is turned off). Handler, timer and session go on unregister."""
+Live is turned off). A file opened with Live on goes on live: its result there counts as
+the last live bake (no bake at load; a stale one is baked again), and in the UI its session starts again (Blender
+ends every modal handler when it loads a file). Handlers, timers and session go on
+unregister."""
 
 import time
 
@@ -40,6 +43,11 @@ def on_depsgraph_update(scene, _depsgraph):
     settings = getattr(scene, "motion_matching", None)
     if settings is None or not settings.live or live.signature(scene) == live.last_signature():
         return
+    schedule(scene)
+
+
+def schedule(scene):
+    """Bake `scene` once its changes settle (headless: at once)."""
     if bpy.app.background:
         rebake(scene)
         return
@@ -57,6 +65,39 @@ def stop(scene):
 
 
 _session = {"running": False}
+
+
+def start_session():
+    """Timer: start the live session in the first window while Live is on (None: the timer ends)."""
+    wm = bpy.context.window_manager
+    scene = bpy.context.scene
+    if wm is None or not wm.windows or scene is None or not scene.motion_matching.live or _session["running"]:
+        return None
+    window = wm.windows[0]
+    with bpy.context.temp_override(window=window, screen=window.screen):
+        bpy.ops.motion_matching.live_session('INVOKE_DEFAULT')
+    return None
+
+
+@persistent
+def on_load_pre(_filepath):
+    """Before a file loads: its modal handlers end with the old window state."""
+    if bpy.app.timers.is_registered(_settled):
+        bpy.app.timers.unregister(_settled)
+    _session["running"] = False
+    live.forget()
+
+
+@persistent
+def on_load_post(_filepath):
+    """A file opened with Live on: its live result is the last live bake; the session starts again."""
+    scene = bpy.context.scene
+    if scene is None or getattr(scene, "motion_matching", None) is None or not scene.motion_matching.live:
+        return
+    if not live.adopt(scene):
+        schedule(scene)                      # its live result is stale (or missing): bake it now
+    if not bpy.app.background and not bpy.app.timers.is_registered(start_session):
+        bpy.app.timers.register(start_session, first_interval=0.1)
 
 
 class MOTION_MATCHING_OT_live_session(bpy.types.Operator):
@@ -85,17 +126,24 @@ class MOTION_MATCHING_OT_live_session(bpy.types.Operator):
         return {'PASS_THROUGH'}
 
 
+HANDLERS = (("depsgraph_update_post", on_depsgraph_update), ("load_pre", on_load_pre),
+            ("load_post", on_load_post))
+
+
 def register():
     bpy.utils.register_class(MOTION_MATCHING_OT_live_session)
-    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    for name, handler in HANDLERS:
+        if handler not in getattr(bpy.app.handlers, name):
+            getattr(bpy.app.handlers, name).append(handler)
 
 
 def unregister():
-    while on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
-    if bpy.app.timers.is_registered(_settled):
-        bpy.app.timers.unregister(_settled)
+    for name, handler in HANDLERS:
+        while handler in getattr(bpy.app.handlers, name):
+            getattr(bpy.app.handlers, name).remove(handler)
+    for timer in (_settled, start_session):
+        if bpy.app.timers.is_registered(timer):
+            bpy.app.timers.unregister(timer)
     bpy.utils.unregister_class(MOTION_MATCHING_OT_live_session)   # Blender drops its running handler with it
     _session["running"] = False
     live.forget()
