@@ -386,7 +386,9 @@ def rotated(directions, angle_rad):
 
 # --- facing a target while travelling ----------------------------------------------------
 TARGET_FACING_LIMIT_DEG = 20.0   # mean facing error while facing a target; above it the bake warns
-TARGET_CORRECTION_FACTOR = 2.5   # facing a target, the root's pull toward the path is this much stronger
+TARGET_CORRECTION_FACTOR = 5.0   # facing a target, the root's pull toward the path is this much stronger
+                                 # (the sidestep and backward clips drift off a straight line, and the
+                                 # feet's lock moves the body back toward their plants)
 
 
 def target_segments(marks, length_m):

@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import bench_directing, harness, path_suite
+from benchmarks import bench_directing, goals, harness, path_suite
 from core.features import wrap_angle
 
 FPS = 24
@@ -274,7 +274,7 @@ def test_the_batch_bake_takes_marks_in_its_json_path(addon, world, tmp_path):
             bpy.data.objects.remove(target)
 
 
-STRAFE_ROOT_PATH_M = 0.12      # the matched root's mean distance to the path while strafing past a target
+STRAFE_ROOT_PATH_M = 0.08      # the matched root's mean distance to the path while strafing past a target
 
 
 def strafe_past(addon, world, ob, car):
@@ -313,9 +313,11 @@ def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon,
         error = facing_error_deg(np.asarray(car.location[:2]), hips, facing)
         assert error.mean() <= FACING_DEG, error.mean()
         assert not result.warnings
-        # the matched root keeps to the path while strafing (core.marks.TARGET_CORRECTION_FACTOR)
+        # the matched root keeps to the path while strafing (core.marks.TARGET_CORRECTION_FACTOR),
+        # and so do the keyed hips, which the foot lock moves toward planted feet
         off_m = addon.core.metrics.distance_to_polyline(sim.root_position, result.path.points)[int(db.fps):]
         assert off_m.mean() <= STRAFE_ROOT_PATH_M, off_m.mean()
+        assert result.figures["path_error_mean_m"] <= goals.PATH_ERROR_MEAN_M, result.figures["path_error_mean_m"]
     finally:
         bpy.data.objects.remove(car)
 
