@@ -191,7 +191,8 @@ NON_UNIFORM_SCALE = 1e-4        # relative spread of the object's scale axes tha
 def check_target_keeps_result(ob):
     """BakeError for a target whose baked action would not survive or would be wrong:
     linked without an editable library override (the action would have no user after
-    save), scale 0, mirrored (negative) or non-uniform scale."""
+    save), scale 0, mirrored (negative) or non-uniform scale; else its world matrix
+    (world_matrix)."""
     editable = getattr(ob, "is_editable", ob.library is None)
     if ob.library is not None or not editable:
         source = ob.library.filepath if ob.library is not None else "a library"
@@ -212,6 +213,7 @@ def check_target_keeps_result(ob):
     if scale.max() / scale.min() - 1.0 > NON_UNIFORM_SCALE:
         raise BakeError(f"Target '{ob.name}' has a non-uniform scale ({shown}): the baked legs would stretch. "
                         f"Give it the same scale on all three axes")
+    return world
 
 
 def world_matrix(ob):
@@ -221,10 +223,10 @@ def world_matrix(ob):
     return ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world.copy()
 
 
-def object_scale(ob):
-    """The uniform scale of object `ob` in the world (check_target_keeps_result refuses
-    any other); exactly 1.0 within 1e-6."""
-    scale = float(np.cbrt(np.linalg.det(np.array(world_matrix(ob))[:3, :3])))
+def object_scale(world):
+    """The uniform scale of an object of world matrix `world` (check_target_keeps_result
+    refuses any other); exactly 1.0 within 1e-6."""
+    scale = float(np.cbrt(np.linalg.det(np.array(world)[:3, :3])))
     return 1.0 if abs(scale - 1.0) < 1e-6 else scale
 
 
@@ -290,7 +292,7 @@ class BakeJob:
             raise BakeError("No path: draw one with Add Path, or choose a Grease Pencil or curve object in Path")
         check_frame_range(request.frame_start, 0.0, request.scene_fps)    # before the start pose is read there
         self.db = database(request)
-        check_target_keeps_result(request.target)
+        world = check_target_keeps_result(request.target)     # one depsgraph evaluation (tens of ms)
         # A rig with the capture's own skeleton is keyed directly; any other humanoid through
         # its bone map (bridge.retarget): matched on the capture skeleton, then transferred.
         self.retarget = None
@@ -311,7 +313,7 @@ class BakeJob:
         if self.retarget is None:
             # A rig at a uniform scale k is matched at the capture's size, as a retarget by
             # k: the path scaled by 1/k about where it stands, the pose scaled back (stages).
-            self.object_scale = object_scale(request.target)
+            self.object_scale = object_scale(world)
             position, heading, pose = start_state(request.target, request.scene, request.frame_start,
                                                   database_roles(self.db))
             self.start = (position, heading, pose / self.object_scale)

@@ -410,7 +410,10 @@ class SearchIndex:
                 base = row_cost._shared["brute_base"] = self._row_norms + row_cost.compact
             sparse_rows, sparse_costs = self._sparse_rows(row_cost)
             cost_max = row_cost.compact_max + row_cost.sparse_max
-        approx = self.rows @ query
+        # einsum, not `rows @ query`: BLAS hands a product this size to its worker threads,
+        # and waking them costs milliseconds whenever the cores are busy (the viewport,
+        # another program): far more than the product.
+        approx = _einsum("ij,j->i", self.rows, query)
         approx *= -2.0
         approx += base
         if len(sparse_rows):
