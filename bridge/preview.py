@@ -105,7 +105,10 @@ def cached_path(scene):
     except (AttributeError, ReferenceError, RuntimeError, TypeError) as e:
         return None, f"Path '{ob.name}' cannot be read: {e}"
     if key != _path_cache["key"]:
-        baking = request.from_scene(scene, usable_cache_directory()[0])
+        # drawn: the marks' targets are read where they are (request.marks_of; no frame
+        # changes in a draw), which does not change the path's timing
+        marks = request.marks_of(ob, settings.frame_start, _scene_fps(settings), scene)
+        baking = request.from_scene(scene, usable_cache_directory()[0], marks=marks)
         db = store.get(baking.database_key, baking.cache_dir)
         try:
             network = pace.network_for(db, baking.cache_dir)[0] if baking.pace_untimed and db is not None else None

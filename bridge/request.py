@@ -133,62 +133,177 @@ def _location_curves(ob):
 
 
 TRACK_MAX_FRAMES = 20_000       # a moving facing target is sampled at most this many frames after Frame Start
+TRACK_MIN_S = 10.0              # a target moved by a parent, constraint, driver or NLA is sampled at least this
+                                # long after Frame Start (to the scene's End or the last timing mark if later)
+
+
+def _is_simple(ob):
+    """True for an object that only its own action can move (no parent, constraints, NLA or drivers)."""
+    ad = ob.animation_data
+    return (ob.parent is None and not len(ob.constraints)
+            and (ad is None or (not len(ad.nla_tracks) and not len(ad.drivers))))
 
 
 def _simple_curves(ob):
     """The location F-curves of an object moved only by its own action's keys, else {}."""
-    ad = ob.animation_data
-    simple = (ob.parent is None and not len(ob.constraints)
-              and (ad is None or (not len(ad.nla_tracks) and not len(ad.drivers))))
-    return _location_curves(ob) if simple else {}
+    return _location_curves(ob) if _is_simple(ob) else {}
 
 
-def ground_track(ob, frame_start, scene_fps):
-    """((seconds from Frame Start, x, y), ...) of an object moved by its own location keys
-    (see ground_xy_at), once per scene frame from Frame Start to its last key (it stays
-    there after); () for an object that does not move after Frame Start."""
-    curves = _simple_curves(ob)
-    last = max((fc.keyframe_points[-1].co[0] for fc in curves.values() if len(fc.keyframe_points)), default=None)
-    if last is None or last <= frame_start:
-        return ()
-    frames = np.arange(frame_start, min(int(np.ceil(last)), frame_start + TRACK_MAX_FRAMES) + 1)
-    xy = np.array([ground_xy_at(ob, int(f), curves) for f in frames])
+def _animated(ob):
+    """True when the object's or its data's animation (action, drivers, NLA) can change it."""
+    data = getattr(ob, "data", None)
+    for ad in (ob.animation_data, getattr(data, "animation_data", None)):
+        if ad is not None and (ad.action is not None or len(ad.drivers) or len(ad.nla_tracks)):
+            return True
+    return False
+
+
+def _constraints(ob):
+    """The object's unmuted constraints, and an armature's pose bones' (a child of a bone
+    or a constraint on one follows them)."""
+    bones = ob.pose.bones if ob.type == 'ARMATURE' and ob.pose is not None else ()
+    return [c for owner in (ob, *bones) for c in owner.constraints if not c.mute]
+
+
+def can_move(ob, _seen=None):
+    """True when something can move `ob` over the frames: an object of its parent chain
+    with animation (its own or its data's action, drivers or NLA), or a constraint on the
+    chain whose target can move (a Transform Cache constraint always can). Conservative:
+    True may still mean a standing object (the sampling then finds it standing)."""
+    seen = set() if _seen is None else _seen
+    o = ob
+    while o is not None and o.as_pointer() not in seen:
+        seen.add(o.as_pointer())
+        if _animated(o):
+            return True
+        for c in _constraints(o):
+            if c.type == 'TRANSFORM_CACHE':
+                return True
+            targets = [getattr(c, "target", None), getattr(c, "pole_target", None)]
+            targets += [t.target for t in getattr(c, "targets", ())]
+            if any(t is not None and can_move(t, seen) for t in targets):
+                return True
+        o = o.parent
+    return False
+
+
+def _sampled(ob):
+    """True for an object read by evaluating the scene at each frame (ground_xy_sampled):
+    not simple, and something can move it."""
+    return not _is_simple(ob) and can_move(ob)
+
+
+def ground_xy_sampled(ob, scene, frames):
+    """(F, 2) world ground positions of `ob` at scene `frames` (F,), by evaluating the scene
+    at each (frame_set); the scene's current frame and subframe are restored after. The
+    depsgraph handlers do not run for frame changes (the frame-change ones do)."""
+    frame, subframe = scene.frame_current, scene.frame_subframe
+    xy = np.empty((len(frames), 2))
+    try:
+        for i, f in enumerate(frames):
+            scene.frame_set(int(f))
+            xy[i] = ob.matrix_world.translation[:2]
+    finally:
+        scene.frame_set(frame, subframe=subframe)
+    return xy
+
+
+def track_frames(scene, frame_start, scene_fps, last_frame=0):
+    """(F,) the scene frames a sampled target is read at: Frame Start to the scene's End,
+    at least TRACK_MIN_S after Frame Start and up to last_frame (a timing mark's), at most
+    TRACK_MAX_FRAMES after Frame Start."""
+    end = max(scene.frame_end, frame_start + int(np.ceil(TRACK_MIN_S * scene_fps)), last_frame)
+    return np.arange(frame_start, min(end, frame_start + TRACK_MAX_FRAMES) + 1)
+
+
+def _track(frames, xy, frame_start, scene_fps):
+    """((seconds from Frame Start, x, y), ...) of positions xy (F, 2) at frames (F,), or ()
+    when they stand still."""
     if np.ptp(xy, axis=0).max() < 1e-6:
         return ()
     times = (frames - frame_start) / scene_fps
     return tuple((float(t), float(x), float(y)) for t, (x, y) in zip(times, xy))
 
 
-def ground_xy_at(ob, frame, curves=None):
+def ground_track(ob, frame_start, scene_fps, scene=None, last_frame=0):
+    """((seconds from Frame Start, x, y), ...) of a moving object, once per scene frame from
+    Frame Start: one moved by its own location keys (see ground_xy_at) to its last key, one
+    moved by a parent, constraint, driver or NLA (can_move) over track_frames of `scene`
+    (default: the context's) by evaluating the scene; it stays where it is at the last
+    sample after. () for an object that does not move after Frame Start."""
+    if _sampled(ob):
+        frames = track_frames(_scene(scene), frame_start, scene_fps, last_frame)
+        return _track(frames, ground_xy_sampled(ob, _scene(scene), frames), frame_start, scene_fps)
+    curves = _simple_curves(ob)
+    last = max((fc.keyframe_points[-1].co[0] for fc in curves.values() if len(fc.keyframe_points)), default=None)
+    if last is None or last <= frame_start:
+        return ()
+    frames = np.arange(frame_start, min(int(np.ceil(last)), frame_start + TRACK_MAX_FRAMES) + 1)
+    xy = np.array([ground_xy_at(ob, int(f), curves) for f in frames])
+    return _track(frames, xy, frame_start, scene_fps)
+
+
+def _scene(scene):
+    import bpy
+    return scene if scene is not None else bpy.context.scene
+
+
+def ground_xy_at(ob, frame, curves=None, scene=None):
     """An object's world ground position (x, y) at scene `frame`, whatever the scene's
     current frame: an object moved by its own action's location keys (no parent, no
-    constraints, no NLA or drivers) is read from its F-curves at `frame`; any other object
-    where it is now (its world matrix: a parented, constrained or driven one at the current
-    frame)."""
+    constraints, no NLA or drivers) is read from its F-curves at `frame`; one moved by a
+    parent, constraint, driver or NLA (can_move) by evaluating `scene` (default: the
+    context's) at `frame` (ground_xy_sampled); any other object where it is (its world
+    matrix)."""
     curves = _simple_curves(ob) if curves is None else curves
+    if not curves and _sampled(ob):
+        return tuple(float(v) for v in ground_xy_sampled(ob, _scene(scene), [frame])[0])
     if not curves:
         return tuple(float(v) for v in ob.matrix_world.translation[:2])
     return tuple((float(curves[i].evaluate(frame)) if i in curves else float(ob.location[i]))
                  + float(ob.delta_location[i]) for i in (0, 1))
 
 
-def marks_of(path_object, frame_start, scene_fps):
+def facing_target_ground(ob, frame_start, scene_fps, scene=None, last_frame=0):
+    """(ground position (x, y) at Frame Start, track (ground_track)) of a facing target; a
+    sampled one (can_move) is evaluated once per frame for both."""
+    if not _sampled(ob):
+        return ground_xy_at(ob, frame_start), ground_track(ob, frame_start, scene_fps)
+    frames = track_frames(_scene(scene), frame_start, scene_fps, last_frame)
+    xy = ground_xy_sampled(ob, _scene(scene), frames)
+    return (float(xy[0, 0]), float(xy[0, 1])), _track(frames, xy, frame_start, scene_fps)
+
+
+def marks_of(path_object, frame_start, scene_fps, scene=None, sample=False):
     """The marks of a path object (path_object.motion_matching_marks) as core Mark records
     in list order; a facing target's ground position is read at scene frame `frame_start`
-    (where the bake starts), see ground_xy_at, and a keyed one's at each frame after it
-    (ground_track, scene_fps: frames per second)."""
+    (where the bake starts), see ground_xy_at, and a moving one's at each frame after it
+    (facing_target_ground, scene_fps: frames per second). With `sample` (the bake's
+    request, from_scene), a target moved by a parent, constraint, driver or NLA of a
+    'TARGET' mark is evaluated per frame of `scene` (default: the context's), once per
+    target; without (a draw callback or a depsgraph handler must not change the frame) it
+    is read where it is now."""
     if path_object is None or not hasattr(path_object, "motion_matching_marks"):
         return ()
-    marks = []
+    last_frame = max((int(m.frame) for m in path_object.motion_matching_marks), default=0)
+    grounds, marks = {}, []
     for number, m in enumerate(path_object.motion_matching_marks, start=1):
         target = m.facing_target
         gait = m.gait.strip() or 'AUTO'
+        if target is None:
+            ground = (None, ())
+        elif (m.facing_mode != 'TARGET' or not sample) and _sampled(target):     # where it is now
+            ground = (tuple(float(v) for v in target.matrix_world.translation[:2]), ())
+        else:
+            key = target.as_pointer()
+            if key not in grounds:
+                grounds[key] = facing_target_ground(target, frame_start, scene_fps, scene, last_frame)
+            ground = grounds[key]
         marks.append(Mark(
             number=number, distance_m=float(m.distance), frame=int(m.frame), hold_s=float(m.hold),
             gait=gait.upper() if gait.upper() in GAITS else gait, facing_mode=m.facing_mode,
             facing_target=target.name if target is not None else '',
-            facing_target_xy=None if target is None else ground_xy_at(target, frame_start),
-            facing_target_track=() if target is None else ground_track(target, frame_start, scene_fps),
+            facing_target_xy=ground[0], facing_target_track=ground[1],
             facing_angle_rad=float(m.facing_angle)))
     return tuple(marks)
 
@@ -204,7 +319,8 @@ def from_scene(scene, cache_dir=None, **changes):
         use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s))
     fields.update(changes)
     fields.setdefault("pace_untimed", fields["facing"] == 'PACE' and fields["speed_mode"] == 'DRAWN')
-    fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"], fields["scene_fps"]))
+    fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"], fields["scene_fps"],
+                                        fields["scene"], sample=True))
     target = fields["target"]
     if target is not None and target.type == 'ARMATURE':
         fields.setdefault("target_bone_map", tuple(sorted(retarget.stored_map(target).items())))

@@ -278,13 +278,17 @@ def insertion_index(distances_m, distance_m):
 
 # --- facing at holds and at the end -----------------------------------------------------
 
-def facing_of(mark, at_xy):
+def facing_of(mark, at_xy, time_s=None):
     """World facing angle (radians) a mark asks for at ground point at_xy (2,), or None
-    for 'PATH' (and for a target at that very point)."""
+    for 'PATH' (and for a target at that very point). A moving target (its track) is
+    faced where it is time_s seconds after Frame Start (None: where it is at Frame Start)."""
     if mark.facing_mode == 'DIRECTION':
         return float(mark.facing_angle_rad)
     if mark.facing_mode == 'TARGET' and mark.facing_target_xy is not None:
-        to = np.asarray(mark.facing_target_xy, dtype=np.float64) - np.asarray(at_xy, dtype=np.float64)
+        goal, track = mark.facing_target_xy, track_of(mark)
+        if track is not None and time_s is not None:
+            goal = track_xy_at(track, [time_s])[0]
+        to = np.asarray(goal, dtype=np.float64) - np.asarray(at_xy, dtype=np.float64)
         if np.linalg.norm(to) > 1e-6:
             return float(np.arctan2(to[1], to[0]))
     return None
@@ -292,30 +296,39 @@ def facing_of(mark, at_xy):
 
 def end_facing_rad(path, marks):
     """The facing (radians) the end pose takes: the last mark's (along the path) that asks
-    for one, or None (the bake keeps the heading it arrives with)."""
+    for one, or None (the bake keeps the heading it arrives with). A moving target is
+    faced where it is at the scheduled arrival (the path's travel time to its end); the
+    end pose keeps that facing after."""
+    arrival_s = float(path.travel_time[-1])
     for m in reversed(along_path(marks)):
-        angle = facing_of(m, path.position_at(path.length))
+        angle = facing_of(m, path.position_at(path.length), arrival_s)
         if angle is not None:
             return angle
     return None
 
 
 def hold_facings(path, marks):
-    """[(arrive_s, leave_s, angle_rad)] on the schedule `path` (core.marks.scheduled_path)
-    for every hold whose mark asks for a facing."""
+    """[(arrive_s, leave_s, angle_rad, aim)] on the schedule `path` (core.marks.scheduled_path)
+    for every hold whose mark asks for a facing: angle_rad is the facing at the arrival;
+    aim is None for a fixed facing, else (the hold's ground point (2,), the target's track
+    ((T,) s, (T, 2) m)) for a moving target, faced where it is at each time of the hold."""
     out = []
     for m in along_path(marks):
-        angle = facing_of(m, path.position_at(m.distance_m))
+        at = path.position_at(m.distance_m)
+        i = nearest_sample(path, m.distance_m)
+        arrive = float(path.travel_time[i])
+        angle = facing_of(m, at, arrive)
         if m.hold_s > 0.0 and angle is not None:
-            i = nearest_sample(path, m.distance_m)
             leave = min(i + 2, len(path.arclength) - 1)
-            out.append((float(path.travel_time[i]), float(path.travel_time[leave]), angle))
+            track = track_of(m) if m.facing_mode == 'TARGET' else None
+            out.append((arrive, float(path.travel_time[leave]), angle, None if track is None else (at, track)))
     return out
 
 
 class MarkFacing:
     """A facing model (core.matching.FacingModel) around another: during a hold with a
-    facing (hold_facings, seconds on the schedule's clock) the future faces that way; on a
+    facing (hold_facings, seconds on the schedule's clock) the future faces that way (a
+    moving target where it is at each future time); on a
     backward or sidestep segment (facing_turns, metres along the path) it faces turned
     from the travel; on a target's segment (target_segments) each future point faces the
     target; elsewhere it is the inner model's."""
@@ -343,9 +356,12 @@ class MarkFacing:
             inside = (path_s >= lo_m) & (path_s < hi_m)
             goal = xy if track is None else track_xy_at(track, t[inside])
             directions[inside] = toward(np.asarray(future.positions)[inside], goal, directions[inside])
-        for arrive_s, leave_s, angle in self.windows:
+        for arrive_s, leave_s, angle, aim in self.windows:
             inside = (t >= arrive_s) & (t <= leave_s)
             directions[inside] = (np.cos(angle), np.sin(angle))
+            if aim is not None:                 # a moving target: where it is at each future time
+                at_xy, track = aim
+                directions[inside] = toward(at_xy, track_xy_at(track, t[inside]), directions[inside])
         return directions
 
     def details(self, future):
@@ -461,7 +477,9 @@ def directed(settings, facing, marks, path, match_path, origin_xy):
     settings = replace(settings, follow_clock=follows_clock(marks), end_facing_rad=end_facing_rad(path, marks),
                        tag_segments=tuple((lo, hi, gait_tag(g)) for lo, hi, g in segments),
                        correction_segments=tuple((lo, hi, TARGET_CORRECTION_FACTOR) for lo, hi, _, _ in targets))
-    windows, turns = hold_facings(match_path, marks), facing_turns(segments)
+    # the holds on the world schedule: the same clock as match_path's, and the mark
+    # distances and target positions are world metres (facing angles do not scale)
+    windows, turns = hold_facings(path, marks), facing_turns(segments)
     if windows or turns or targets:
         facing = MarkFacing(facing or FacingModel(), windows, turns, targets)
     return settings, facing

@@ -183,7 +183,7 @@ def test_a_hold_turns_to_its_facing_and_the_end_faces_the_last_marks(addon, worl
     result = addon.bridge.bake.result_for(baked.name)
     facing = read_back_heading(target, db, baked)
     target.animation_data.action, target.animation_data.action_slot = action, slot
-    arrive_s, leave_s, _ = addon.core.marks.hold_facings(result.path, result_marks(addon))[0]
+    arrive_s, leave_s = addon.core.marks.hold_facings(result.path, result_marks(addon))[0][:2]
     late_in_hold = slice(int((0.5 * (arrive_s + leave_s)) * FPS), int(leave_s * FPS))
     error = np.degrees(np.abs(wrap_angle(facing[late_in_hold] - hold_facing)))
     assert error.mean() <= FACING_DEG, error.mean()
@@ -566,3 +566,104 @@ def test_the_overlay_draws_the_marks_with_their_numbers_and_frames(addon, world)
     assert geometry["marks"].shape == (2, 3) and geometry["marks"].dtype == np.float32
     assert np.allclose(geometry["marks"][:, :2], path.position_at(np.array([2.0, 6.0])), atol=1e-5)
     assert geometry["mark_labels"] == ["1  f60", "2  hold 1.5 s  run"]
+
+
+# --- facing targets moved by a parent or a constraint (issue 18 items 4 and 5) --------------
+# bridge.request samples such a target per frame (scene.frame_set) from Frame Start; the
+# hold and the end pose face it where it is then.
+
+def carrier_keyed_along(scene, ends_xy, span):
+    """An Empty keyed LINEAR from ends_xy[0] at Frame Start to ends_xy[1] `span` frames later."""
+    start = scene.motion_matching.frame_start
+    carrier = bpy.data.objects.new("Carrier", None)
+    scene.collection.objects.link(carrier)
+    for frame, xy in ((start, ends_xy[0]), (start + span, ends_xy[1])):
+        carrier.location = (*xy, 0.0)
+        carrier.keyframe_insert("location", frame=frame)
+    ad = carrier.animation_data
+    for fc in ad.action.layers[0].strips[0].channelbag(ad.action_slot).fcurves:
+        for key in fc.keyframe_points:
+            key.interpolation = 'LINEAR'
+    return carrier
+
+
+def carried(scene, carrier, how):
+    """An Empty moved by `carrier`: its child ('parent') or copying its location ('constraint')."""
+    ob = bpy.data.objects.new("Carried", None)
+    scene.collection.objects.link(ob)
+    if how == 'parent':
+        ob.parent = carrier
+    else:
+        ob.constraints.new('COPY_LOCATION').target = carrier
+    return ob
+
+
+def world_xy_at_frames(scene, ob, frames):
+    """(K, 2) where `ob` is at each scene frame, by frame_set (the current frame restored)."""
+    current = scene.frame_current
+    try:
+        out = []
+        for f in frames:
+            scene.frame_set(int(f))
+            out.append(tuple(ob.matrix_world.translation[:2]))
+        return np.array(out)
+    finally:
+        scene.frame_set(current)
+
+
+@pytest.mark.parametrize("how", ['parent', 'constraint'])
+def test_a_target_moved_by_a_parent_or_constraint_is_faced_where_it_is_at_each_frame(addon, world, how):
+    target, db, _ = world
+    scene = bpy.context.scene
+    ob = straight_path(addon, target, 10.0)
+    position, heading = harness.character_start(addon, target)
+    start = scene.motion_matching.frame_start
+    ends = path_suite.place(np.array([[1.0, 3.0], [9.0, 3.0]]), position, heading)
+    carrier = carrier_keyed_along(scene, ends, int(round(8.0 / 1.4 * FPS)))     # along with the walk, 3 m left
+    car = carried(scene, carrier, how)
+    scene.frame_set(start + 7, subframe=0.5)                 # the car is still behind at the current frame
+    try:
+        result, k, hips, facing = strafe_past(addon, world, ob, car)
+        assert scene.frame_current == start + 7
+        error = facing_error_deg(world_xy_at_frames(scene, car, start + k), hips, facing)
+        assert error.mean() <= FACING_DEG, error.mean()
+        assert not result.warnings, result.warnings
+        # the request's sampling leaves the frame and subframe as they were, and reads the car as it is
+        scene.frame_set(start + 7, subframe=0.5)
+        track = np.array(result_marks(addon)[0].facing_target_track)
+        assert (scene.frame_current, scene.frame_subframe) == (start + 7, 0.5)
+        frames = start + np.round(track[:, 0] * FPS).astype(int)
+        assert np.allclose(track[:, 1:], world_xy_at_frames(scene, car, frames), atol=1e-5)
+    finally:
+        scene.frame_set(start)
+        bpy.data.objects.remove(car)
+        bpy.data.objects.remove(carrier)
+
+
+def test_a_hold_faces_a_moving_target_where_it_is_during_the_hold(addon, world):
+    """A car driving past 3 m to the left at 1 m/s while the character holds 3 s at 4 m: it
+    turns with the car (where the car was at Frame Start is 6 m behind the mark)."""
+    target, db, (action, slot) = world
+    scene = bpy.context.scene
+    ob = straight_path(addon, target, 8.0)
+    position, heading = harness.character_start(addon, target)
+    start = scene.motion_matching.frame_start
+    ends = path_suite.place(np.array([[-2.0, 3.0], [10.0, 3.0]]), position, heading)
+    carrier = carrier_keyed_along(scene, ends, 12 * FPS)
+    car = carried(scene, carrier, 'parent')
+    try:
+        add_marks(ob, [(4.0, dict(hold=3.0, facing_mode='TARGET', facing_target=car))])
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = target.animation_data.action
+        result = addon.bridge.bake.result_for(baked.name)
+        facing = read_back_heading(target, db, baked)
+        heads, _ = harness.read_back(target, baked, db.bone_names, [])
+        target.animation_data.action, target.animation_data.action_slot = action, slot
+        arrive_s, leave_s = addon.core.marks.hold_facings(result.path, result_marks(addon))[0][:2]
+        late_in_hold = np.arange(int((0.5 * (arrive_s + leave_s)) * FPS), int(leave_s * FPS))
+        car_xy = world_xy_at_frames(scene, car, start + late_in_hold)
+        error = facing_error_deg(car_xy, heads[late_in_hold, db.roles["hips"], :2], facing[late_in_hold])
+        assert error.mean() <= FACING_DEG, error.mean()
+    finally:
+        bpy.data.objects.remove(car)
+        bpy.data.objects.remove(carrier)

@@ -1,5 +1,7 @@
 """core.marks: the checks of marks and the schedule that re-times the path to meet them."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -135,3 +137,61 @@ def test_a_moving_target_is_faced_where_its_track_is_at_each_time():
     assert error == pytest.approx(0.0, abs=1e-6)
     (_, static), = M.target_facing_errors_deg(path_s, positions, np.full(20, np.pi / 2), segments)
     assert static > 20.0                                        # where it was at Frame Start: behind
+
+
+# --- holds and the end pose facing a moving target --------------------------------------
+ALONGSIDE = ((0.0, 0.0, 3.0), (10.0, 20.0, 3.0))                # 2 m/s along +x, 3 m to the left
+
+
+def along_x_at(t_s):
+    return np.c_[2.0 * np.asarray(t_s), np.full(np.shape(t_s), 3.0)]
+
+
+def test_a_hold_faces_a_moving_target_where_it_is_during_the_hold():
+    from types import SimpleNamespace
+    from core.matching import FacingModel
+    moving = mark(1, 5.0, hold_s=2.0, facing_mode='TARGET', facing_target='Car', facing_target_xy=(0.0, 3.0),
+                  facing_target_track=ALONGSIDE)
+    timed = M.scheduled_path(straight(), (moving,), 1, FPS, RANGE)
+    (arrive, leave, angle, (at, track)), = M.hold_facings(timed, (moving,))
+    assert arrive == pytest.approx(timed.time_at(5.0), abs=0.1) and 2.0 <= leave - arrive <= 2.3
+    assert np.allclose(at, (5.0, 0.0), atol=0.05)
+    to = along_x_at([arrive])[0] - at
+    assert angle == pytest.approx(np.arctan2(to[1], to[0]), abs=1e-9)      # faced where it is at the arrival
+    facing = M.MarkFacing(FacingModel(), M.hold_facings(timed, (moving,)))
+    facing.clock_s = arrive + 0.2
+    times = np.array([0.0, 0.8, 1.6])                                     # all inside the hold
+    future = SimpleNamespace(path_s=np.full(3, 5.0), times_s=times, positions=np.tile(at, (3, 1)),
+                             directions=np.tile([1.0, 0.0], (3, 1)))
+    faced = facing.directions(future, at, 0.0)
+    to = along_x_at(facing.clock_s + times) - at
+    assert np.allclose(faced, to / np.linalg.norm(to, axis=1, keepdims=True), atol=1e-9)
+    assert np.degrees(np.arccos(np.clip(faced[0] @ faced[-1], -1, 1))) > 10.0   # it turns with the target
+    # a standing target: one fixed facing, from Frame Start's position, as before
+    standing = replace(moving, facing_target_track=())
+    (_, _, angle, aim), = M.hold_facings(timed, (standing,))
+    assert aim is None and angle == pytest.approx(np.arctan2(3.0, -5.0), abs=0.02)
+
+
+def test_the_end_pose_faces_a_moving_target_where_it_is_at_the_scheduled_arrival():
+    path = straight()                                                     # 12 m at 1.4 m/s
+    moving = mark(1, 6.0, facing_mode='TARGET', facing_target='Car', facing_target_xy=(0.0, 3.0),
+                  facing_target_track=ALONGSIDE)
+    arrival_s = path.travel_time[-1]
+    assert arrival_s == pytest.approx(12.0 / 1.4, abs=0.01)
+    to = along_x_at([arrival_s])[0] - (12.0, 0.0)                        # the car is 5.1 m ahead by then
+    assert M.end_facing_rad(path, (moving,)) == pytest.approx(np.arctan2(to[1], to[0]), abs=1e-6)
+    standing = replace(moving, facing_target_track=())
+    assert M.end_facing_rad(path, (standing,)) == pytest.approx(np.arctan2(3.0, -12.0), abs=1e-9)
+
+
+def test_a_scaled_rig_holds_its_facing_at_the_holds_time_on_the_match_clock():
+    from core.matching import MatchSettings
+    from core.retarget import path_in_capture_space
+    held = mark(1, 5.0, hold_s=2.0, facing_mode='DIRECTION', facing_angle_rad=1.0)
+    timed = M.scheduled_path(straight(), (held,), 1, FPS, RANGE)
+    match_path = path_in_capture_space(timed, (0.0, 0.0), 2.0)           # a rig twice the capture's size
+    _, facing = M.directed(MatchSettings(), None, (held,), timed, match_path, (0.0, 0.0))
+    (arrive, leave, angle, aim), = facing.windows
+    assert arrive == pytest.approx(match_path.time_at(2.5), abs=0.1) and 2.0 <= leave - arrive <= 2.3
+    assert (angle, aim) == (1.0, None)
