@@ -116,24 +116,29 @@ def bone_map(settings):
     return tuple(sorted(role_overrides(settings).items()))
 
 
-def _location_curves(ob):
-    """{axis: FCurve} of the object's own action's 'location' channels (its slot's)."""
+def _action_curves(ob):
+    """The F-curves of the object's own action (its slot's), or ()."""
     ad = ob.animation_data
     action = ad.action if ad is not None else None
     if action is None:
-        return {}
+        return ()
     curves = getattr(action, "fcurves", None) if not getattr(action, "layers", None) else None
     if curves is None:
         slot = ad.action_slot if ad.action_slot is not None else next(iter(action.slots), None)
         if slot is None or not action.layers or not action.layers[0].strips:
-            return {}
+            return ()
         bag = action.layers[0].strips[0].channelbag(slot)
         curves = bag.fcurves if bag is not None else ()
-    return {fc.array_index: fc for fc in curves if fc.data_path == "location" and not fc.mute}
+    return curves
+
+
+def _location_curves(ob):
+    """{axis: FCurve} of the object's own action's 'location' channels (its slot's)."""
+    return {fc.array_index: fc for fc in _action_curves(ob) if fc.data_path == "location" and not fc.mute}
 
 
 TRACK_MAX_FRAMES = 20_000       # a moving facing target is sampled at most this many frames after Frame Start
-TRACK_MIN_S = 10.0              # a target moved by a parent, constraint, driver or NLA is sampled at least this
+TRACK_MIN_S = 10.0              # a target moved by a parent, constraint, driver or NLA is read at least this
                                 # long after Frame Start (to the scene's End or the last timing mark if later)
 
 
@@ -187,22 +192,94 @@ def can_move(ob, _seen=None):
     return False
 
 
-def _sampled(ob):
-    """True for an object read by evaluating the scene at each frame (ground_xy_sampled):
-    not simple, and something can move it."""
+TRANSFORM_PATHS = ("location", "delta_location", "rotation_euler", "delta_rotation_euler", "rotation_quaternion",
+                   "delta_rotation_quaternion", "rotation_axis_angle", "scale", "delta_scale")
+
+
+def _keyed_chain(ob):
+    """[(object, {(data path, index): FCurve}), ...] from `ob` up its parent chain when only
+    the chain's own actions' transform keys move it (object parents; no constraints, NLA
+    or drivers on the chain), else None (the scene must be evaluated)."""
+    chain, o = [], ob
+    while o is not None:
+        ad = o.animation_data
+        if len(o.constraints) or (ad is not None and (len(ad.nla_tracks) or len(ad.drivers))) \
+                or (o.parent is not None and o.parent_type != 'OBJECT'):
+            return None
+        chain.append((o, {(fc.data_path, fc.array_index): fc for fc in _action_curves(o)
+                          if fc.data_path in TRANSFORM_PATHS and not fc.mute}))
+        o = o.parent
+    return chain
+
+
+def _local_matrix(o, curves, frame):
+    """mathutils 4x4 of an object's own transform at `frame`, as Blender composes it
+    (BKE_object_to_mat4): delta rotation after rotation, scale times delta scale, location
+    plus delta location; keyed channels from `curves`, the others as they are."""
+    import mathutils
+
+    def value(path):
+        return [curves[path, i].evaluate(frame) if (path, i) in curves else v for i, v in enumerate(getattr(o, path))]
+    mode = o.rotation_mode
+    if mode == 'QUATERNION':
+        rotation = mathutils.Quaternion(value("rotation_quaternion")).normalized().to_matrix()
+        delta = mathutils.Quaternion(value("delta_rotation_quaternion")).normalized().to_matrix()
+    elif mode == 'AXIS_ANGLE':
+        angle, *axis = value("rotation_axis_angle")
+        axis = mathutils.Vector(axis)
+        rotation = mathutils.Matrix.Rotation(angle, 3, axis.normalized()) if axis.length > 1e-12 else \
+            mathutils.Matrix.Identity(3)
+        delta = mathutils.Matrix.Identity(3)
+    else:
+        rotation = mathutils.Euler(value("rotation_euler"), mode).to_matrix()
+        delta = mathutils.Euler(value("delta_rotation_euler"), mode).to_matrix()
+    scale = [a * b for a, b in zip(value("scale"), value("delta_scale"))]
+    m = (delta @ rotation @ mathutils.Matrix.Diagonal(scale)).to_4x4()
+    m.translation = [a + b for a, b in zip(value("location"), value("delta_location"))]
+    return m
+
+
+def _keyed_chain_xy(chain, frames):
+    """(F, 2) world ground positions of the chain's first object at `frames` from its keys:
+    each child's world matrix is its parent's @ its parent inverse @ its own (Blender's
+    object parenting)."""
+    xy = np.empty((len(frames), 2))
+    for i, f in enumerate(frames):
+        (root, curves), *children = reversed(chain)
+        m = _local_matrix(root, curves, float(f))
+        for o, curves in children:
+            m = m @ o.matrix_parent_inverse @ _local_matrix(o, curves, float(f))
+        xy[i] = m.translation[:2]
+    return xy
+
+
+def ground_xy_moved(ob, scene, frames):
+    """(F, 2) world ground positions of an object that can move (can_move) at `frames`:
+    from the keys of a chain of keyed parents (_keyed_chain), else by evaluating the scene
+    at each frame (ground_xy_sampled)."""
+    chain = _keyed_chain(ob)
+    return _keyed_chain_xy(chain, frames) if chain is not None else ground_xy_sampled(ob, scene, frames)
+
+
+def _moved(ob):
+    """True for an object read over the frames by ground_xy_moved: not simple (its own
+    location keys), and something can move it (can_move)."""
     return not _is_simple(ob) and can_move(ob)
 
 
 def ground_xy_sampled(ob, scene, frames):
     """(F, 2) world ground positions of `ob` at scene `frames` (F,), by evaluating the scene
-    at each (frame_set); the scene's current frame and subframe are restored after. The
-    depsgraph handlers do not run for frame changes (the frame-change ones do)."""
+    at each (frame_set) and reading the evaluated object (the originals are only updated
+    for the window's scene); the scene's current frame and subframe are restored after.
+    The depsgraph handlers do not run for frame changes (the frame-change ones do)."""
+    import bpy
+    view_layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
     frame, subframe = scene.frame_current, scene.frame_subframe
     xy = np.empty((len(frames), 2))
     try:
         for i, f in enumerate(frames):
             scene.frame_set(int(f))
-            xy[i] = ob.matrix_world.translation[:2]
+            xy[i] = ob.evaluated_get(view_layer.depsgraph).matrix_world.translation[:2]
     finally:
         scene.frame_set(frame, subframe=subframe)
     return xy
@@ -229,11 +306,11 @@ def ground_track(ob, frame_start, scene_fps, scene=None, last_frame=0):
     """((seconds from Frame Start, x, y), ...) of a moving object, once per scene frame from
     Frame Start: one moved by its own location keys (see ground_xy_at) to its last key, one
     moved by a parent, constraint, driver or NLA (can_move) over track_frames of `scene`
-    (default: the context's) by evaluating the scene; it stays where it is at the last
-    sample after. () for an object that does not move after Frame Start."""
-    if _sampled(ob):
+    (default: the context's), see ground_xy_moved; it stays where it is at the last sample
+    after. () for an object that does not move after Frame Start."""
+    if _moved(ob):
         frames = track_frames(_scene(scene), frame_start, scene_fps, last_frame)
-        return _track(frames, ground_xy_sampled(ob, _scene(scene), frames), frame_start, scene_fps)
+        return _track(frames, ground_xy_moved(ob, _scene(scene), frames), frame_start, scene_fps)
     curves = _simple_curves(ob)
     last = max((fc.keyframe_points[-1].co[0] for fc in curves.values() if len(fc.keyframe_points)), default=None)
     if last is None or last <= frame_start:
@@ -252,12 +329,11 @@ def ground_xy_at(ob, frame, curves=None, scene=None):
     """An object's world ground position (x, y) at scene `frame`, whatever the scene's
     current frame: an object moved by its own action's location keys (no parent, no
     constraints, no NLA or drivers) is read from its F-curves at `frame`; one moved by a
-    parent, constraint, driver or NLA (can_move) by evaluating `scene` (default: the
-    context's) at `frame` (ground_xy_sampled); any other object where it is (its world
-    matrix)."""
+    parent, constraint, driver or NLA (can_move) at `frame` of `scene` (default: the
+    context's) by ground_xy_moved; any other object where it is (its world matrix)."""
     curves = _simple_curves(ob) if curves is None else curves
-    if not curves and _sampled(ob):
-        return tuple(float(v) for v in ground_xy_sampled(ob, _scene(scene), [frame])[0])
+    if not curves and _moved(ob):
+        return tuple(float(v) for v in ground_xy_moved(ob, _scene(scene), [frame])[0])
     if not curves:
         return tuple(float(v) for v in ob.matrix_world.translation[:2])
     return tuple((float(curves[i].evaluate(frame)) if i in curves else float(ob.location[i]))
@@ -265,12 +341,12 @@ def ground_xy_at(ob, frame, curves=None, scene=None):
 
 
 def facing_target_ground(ob, frame_start, scene_fps, scene=None, last_frame=0):
-    """(ground position (x, y) at Frame Start, track (ground_track)) of a facing target; a
-    sampled one (can_move) is evaluated once per frame for both."""
-    if not _sampled(ob):
+    """(ground position (x, y) at Frame Start, track (ground_track)) of a facing target; one
+    that can move (can_move) is read once per frame for both (ground_xy_moved)."""
+    if not _moved(ob):
         return ground_xy_at(ob, frame_start), ground_track(ob, frame_start, scene_fps)
     frames = track_frames(_scene(scene), frame_start, scene_fps, last_frame)
-    xy = ground_xy_sampled(ob, _scene(scene), frames)
+    xy = ground_xy_moved(ob, _scene(scene), frames)
     return (float(xy[0, 0]), float(xy[0, 1])), _track(frames, xy, frame_start, scene_fps)
 
 
@@ -280,9 +356,9 @@ def marks_of(path_object, frame_start, scene_fps, scene=None, sample=False):
     (where the bake starts), see ground_xy_at, and a moving one's at each frame after it
     (facing_target_ground, scene_fps: frames per second). With `sample` (the bake's
     request, from_scene), a target moved by a parent, constraint, driver or NLA of a
-    'TARGET' mark is evaluated per frame of `scene` (default: the context's), once per
-    target; without (a draw callback or a depsgraph handler must not change the frame) it
-    is read where it is now."""
+    'TARGET' mark is read at each frame of `scene` (default: the context's), once per
+    target (ground_xy_moved); without (a draw callback or a depsgraph handler must not
+    change the frame) it is read where it is now."""
     if path_object is None or not hasattr(path_object, "motion_matching_marks"):
         return ()
     last_frame = max((int(m.frame) for m in path_object.motion_matching_marks), default=0)
@@ -292,7 +368,7 @@ def marks_of(path_object, frame_start, scene_fps, scene=None, sample=False):
         gait = m.gait.strip() or 'AUTO'
         if target is None:
             ground = (None, ())
-        elif (m.facing_mode != 'TARGET' or not sample) and _sampled(target):     # where it is now
+        elif (m.facing_mode != 'TARGET' or not sample) and _moved(target):     # where it is now
             ground = (tuple(float(v) for v in target.matrix_world.translation[:2]), ())
         else:
             key = target.as_pointer()

@@ -667,3 +667,82 @@ def test_a_hold_faces_a_moving_target_where_it_is_during_the_hold(addon, world):
     finally:
         bpy.data.objects.remove(car)
         bpy.data.objects.remove(carrier)
+
+
+def keyed_chain(scene, start):
+    """A child (axis-angle, offset, delta location) of a keyed Euler ZXY parent with a parent
+    inverse, itself the child of a keyed quaternion grandparent with a scale key."""
+    grand, parent, child = (bpy.data.objects.new(name, None) for name in ("Grand", "Parent", "Child"))
+    for ob in (grand, parent, child):
+        scene.collection.objects.link(ob)
+    grand.rotation_mode, parent.rotation_mode, child.rotation_mode = 'QUATERNION', 'ZXY', 'AXIS_ANGLE'
+    for frame, turn, x in ((start, 0.0, 0.0), (start + 100, 1.2, 4.0)):
+        grand.rotation_quaternion = (np.cos(turn / 2), 0.0, 0.0, np.sin(turn / 2))
+        grand.scale = (1.0 + 0.2 * turn, 1.0, 1.0)
+        grand.keyframe_insert("rotation_quaternion", frame=frame)
+        grand.keyframe_insert("scale", frame=frame)
+        parent.location, parent.rotation_euler = (x, 1.0, 0.0), (0.1, 0.2, -turn)
+        parent.keyframe_insert("location", frame=frame)
+        parent.keyframe_insert("rotation_euler", frame=frame)
+    scene.frame_set(start + 30)
+    parent.parent = grand
+    parent.matrix_parent_inverse = grand.matrix_world.inverted()
+    child.parent = parent
+    child.location, child.delta_location, child.rotation_axis_angle = (1.0, 0.5, 0.0), (0.0, 0.3, 0.0), (0.7, 0, 0, 1)
+    return child, (grand, parent)
+
+
+def driven(scene, start):
+    ob = bpy.data.objects.new("Driven", None)
+    scene.collection.objects.link(ob)
+    ob.driver_add("location", 0).driver.expression = "frame * 0.1"
+    return ob, ()
+
+
+def in_nla(scene, start):
+    ob = bpy.data.objects.new("Strip", None)
+    scene.collection.objects.link(ob)
+    for frame, xy in ((start, (0.0, 0.0)), (start + 80, (3.0, -2.0))):
+        ob.location = (*xy, 0.0)
+        ob.keyframe_insert("location", frame=frame)
+    ad = ob.animation_data
+    ad.nla_tracks.new().strips.new("Walk", start, ad.action)
+    ad.action = None
+    return ob, ()
+
+
+@pytest.mark.parametrize("make", [keyed_chain, driven, in_nla], ids=["parents", "driver", "nla"])
+def test_a_target_moved_by_parents_a_driver_or_nla_is_read_where_it_is_at_each_frame(addon, world, make):
+    scene = bpy.context.scene
+    start = scene.motion_matching.frame_start
+    ob, others = make(scene, start)
+    scene.frame_set(start + 60)
+    try:
+        xy, track = addon.bridge.request.facing_target_ground(ob, start, FPS, scene)
+        assert scene.frame_current == start + 60
+        track = np.array(track)
+        assert len(track) == scene.frame_end - start + 1 and track[0, 0] == 0.0
+        truth = world_xy_at_frames(scene, ob, start + np.round(track[:, 0] * FPS).astype(int))
+        assert np.ptp(truth, axis=0).max() > 1.0                             # it does move
+        assert np.allclose(track[:, 1:], truth, atol=1e-4), np.abs(track[:, 1:] - truth).max()
+        assert np.allclose(xy, truth[0], atol=1e-4)
+    finally:
+        scene.frame_set(start)
+        for o in (ob, *others):
+            bpy.data.objects.remove(o)
+
+
+def test_a_parented_target_that_nothing_moves_is_read_where_it_is_without_sampling(addon, world):
+    scene = bpy.context.scene
+    parent, child = bpy.data.objects.new("Still Parent", None), bpy.data.objects.new("Still Child", None)
+    for ob in (parent, child):
+        scene.collection.objects.link(ob)
+    parent.location, child.parent, child.location = (2.0, 1.0, 0.0), parent, (0.0, 3.0, 0.0)
+    bpy.context.view_layer.update()
+    try:
+        assert not addon.bridge.request.can_move(child)
+        xy, track = addon.bridge.request.facing_target_ground(child, 1, FPS, scene)
+        assert np.allclose(xy, (2.0, 4.0)) and track == ()
+    finally:
+        bpy.data.objects.remove(child)
+        bpy.data.objects.remove(parent)
