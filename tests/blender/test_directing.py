@@ -664,6 +664,11 @@ def test_a_hold_faces_a_moving_target_where_it_is_during_the_hold(addon, world):
         car_xy = world_xy_at_frames(scene, car, start + late_in_hold)
         error = facing_error_deg(car_xy, heads[late_in_hold, db.roles["hips"], :2], facing[late_in_hold])
         assert error.mean() <= FACING_DEG, error.mean()
+        # the end pose faces the car where it is at the scheduled arrival (near, on the left)
+        arrival = start + int(round(result.path.travel_time[-1] * FPS))
+        end_error = facing_error_deg(world_xy_at_frames(scene, car, [arrival]), heads[-1:, db.roles["hips"], :2],
+                                     facing[-1:])
+        assert end_error[0] <= FACING_DEG, end_error
     finally:
         bpy.data.objects.remove(car)
         bpy.data.objects.remove(carrier)
