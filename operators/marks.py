@@ -56,7 +56,9 @@ class MOTION_MATCHING_OT_add_mark(bpy.types.Operator):
     def execute(self, context):
         try:
             ob = path_object(context)
-            path = paths.path_from_object(ob, bake_request.from_scene(context.scene))
+            # only the speed settings matter here: the marks (and their facing targets,
+            # which a bake reads frame by frame) are not read
+            path = paths.path_from_object(ob, bake_request.from_scene(context.scene, marks=()))
             if self.distance >= 0.0:
                 if self.distance > path.length + 1e-6:
                     raise MarksError(f"Distance {self.distance:.2f} m is past the end of the path "
