@@ -57,9 +57,11 @@ class Mark:
     gait: 'AUTO', 'WALK', 'RUN', 'BACKWARD', 'SIDESTEP' or a clip tag, from here on.
     facing_mode: 'PATH', 'TARGET' or 'DIRECTION', from here on.
     facing_target: name of the object faced ('' for none); facing_target_xy: its ground
-        position (2,) at Frame Start, metres, or None; facing_target_track: where a keyed
-        target moves, ((seconds from Frame Start, x, y), ...) once per scene frame up to its
-        last key (it stays there after), else () (it stays at facing_target_xy).
+        position (2,) at Frame Start, metres, or None; facing_target_track: where a moving
+        target is, ((seconds from Frame Start, x, y), ...) once per scene frame (a keyed one
+        up to its last key, one moved by a parent, constraint, driver or NLA over the frames
+        bridge.request.track_frames reads; it stays at the last after), else () (it stays
+        at facing_target_xy).
     facing_angle_rad: world facing for 'DIRECTION', radians, 0 = +X, counter-clockwise.
     """
     number: int
