@@ -67,14 +67,32 @@ def retime(action, factor):
                     fc.update()
 
 
-def continuation(addon, harness, db, target, frame_start=40):
+def keys_before(action, frame):
+    """{(data path, index): [(frame, value), ...]} of an action's keys before `frame` (by more
+    than 1e-3 of a frame, as bridge.action_writer.keys_before: a retimed key a rounding
+    error short of Frame Start is the key at Frame Start)."""
+    out = {}
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                for fc in bag.fcurves:
+                    out[fc.data_path, fc.array_index] = [tuple(k.co) for k in fc.keyframe_points
+                                                         if k.co[0] < frame - 1e-3]
+    return out
+
+
+def continuation(addon, harness, db, target, frame_start=40, scale=1.0):
     """(largest joint acceleration relative to the hips over frames frame_start - 3 ..
     frame_start + 3, the walk's own largest) m/s^2 of a bake continuing a captured walk
-    (retimed to its capture rate: Import Mocap keys one captured frame per scene frame)."""
+    (retimed to its capture rate: Import Mocap keys one captured frame per scene frame) on
+    a walker `scale` times the capture's size, and whether the keys before Frame Start
+    stayed as they were."""
     import bpy
     scene = bpy.context.scene
     settings = scene.motion_matching
     walker = harness.make_character("Walker", clip="Male2_B3_Walk.bvh")
+    walker.scale = (scale, scale, scale)
+    bpy.context.view_layer.update()
     fps = scene.render.fps / scene.render.fps_base
     try:
         walk = walker.animation_data.action
@@ -82,13 +100,15 @@ def continuation(addon, harness, db, target, frame_start=40):
         hips = db.roles["hips"]
         own, _ = harness.read_back(walker, walk, db.bone_names, [])
         settings.frame_start, settings.use_foot_locking = frame_start, True
-        straight(addon, harness, walker, 8.0, name="Continued Path")
+        straight(addon, harness, walker, 8.0 * scale, name="Continued Path")
+        before = keys_before(walk, frame_start)
         assert bpy.ops.motion_matching.bake() == {'FINISHED'}
         baked = walker.animation_data.action
+        kept = keys_before(baked, frame_start) == before
         heads, _ = harness.read_back(walker, baked, db.bone_names, [])
         j = frame_start - int(baked.frame_range[0])
         acceleration = addon.core.metrics.max_joint_acceleration
-        return acceleration(heads[j - 4:j + 5], hips, fps), acceleration(own, hips, fps)
+        return acceleration(heads[j - 4:j + 5], hips, fps), acceleration(own, hips, fps), kept
     finally:
         settings.target, settings.frame_start = target, 1
         bpy.data.objects.remove(walker)
@@ -178,7 +198,7 @@ def run(addon, harness, db, target, output, log=print):
                 bpy.data.actions.remove(live_action)
         rows.append(("Live re-bake of a 10 s path (s, noisy)", float(seconds or np.nan), 0.5, "<="))
         # 6. continuing a walk at Frame Start 40 (foot locking on)
-        join, own = continuation(addon, harness, db, target)
+        join, own, _ = continuation(addon, harness, db, target)
         rows.append(("Continuing a walk: max joint acceleration across the join (m/s^2, relative to "
                      "the hips; limit: the walk's own)", join, round(own, 1), "<="))
     finally:

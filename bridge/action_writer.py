@@ -139,7 +139,7 @@ def write_action_steps(ob, name, bone_names, rotations, root_location, frame_sta
                  earlier.pop((f"{base}.location", k), None))
         for bone, prop, value in switches:
             path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"]["{bpy.utils.escape_identifier(prop)}"]'
-            _key(bag, path, 0, bone, frames[[0, -1]], np.full(2, value))
+            _key(bag, path, 0, bone, frames[[0, -1]], np.full(2, value), earlier.pop((path, 0), None))
         for (path, index), keys in earlier.items():      # channels the bake does not key: as they were
             _key(bag, path, index, keys["group"], np.zeros(0), np.zeros(0), keys)
         action.frame_range = (min(frames[0], min((k["co"][0, 0] for k in earlier_all.values()), default=frames[0])),

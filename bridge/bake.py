@@ -15,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..core import features as feat
-from ..core import fk, footlock, gait, matching, metrics, output, quat, sampling
+from ..core import fk, footlock, gait, inertialize, matching, metrics, output, quat, sampling
 from ..core import marks as core_marks
 from ..core import retarget as core_retarget
 from ..core.errors import MotionMatchingError
@@ -102,14 +102,15 @@ def start_state(ob, scene, frame, roles, in_draw=False):
     return root_xy[0], float(heading[0]), pose
 
 
-def continue_from(ob, scene, frame, db):
+def continue_from(ob, scene, frame, db, matrix_world):
     """(root-relative rotations (B, 4), angular velocities (B, 3) rad/s, root bone relative
     position (3,) and velocity (3,) m/s) of armature `ob` at `frame` from its animation
-    (frames frame - 1 and frame), in the database's bone order and root frame
+    (frames frame - 1 and frame), in the database's bone order and root frame, posed by
+    matrix_world (4, 4): the one the bake poses with, at the capture's size
     (core.inertialize.inertialized_pose's start)."""
     clip = armature.read_clip(ob, scene, frame_range=(frame - 1, frame))
-    grot, gpos = fk.to_world(np.array(ob.matrix_world), *fk.forward(clip.skeleton, clip.rotations,
-                                                                     clip.root_location))
+    grot, gpos = fk.to_world(np.asarray(matrix_world), *fk.forward(clip.skeleton, clip.rotations,
+                                                                    clip.root_location))
     index = [clip.skeleton.names.index(n) for n in db.bone_names]
     grot, gpos = grot[:, index], gpos[:, index]
     roles = db.roles
@@ -117,11 +118,9 @@ def continue_from(ob, scene, frame, db):
                                        gpos[:, roles["right_upleg"]])
     unyaw = quat.inv(quat.from_angle_z(heading))
     g = quat.mul(unyaw[:, None], grot)
-    fps = scene.render.fps / scene.render.fps_base
-    w = quat.to_scaled_angle_axis(quat.abs(quat.mul(g[1], quat.inv(g[0])))) * fps
     origin = np.concatenate([root_xy, np.zeros((2, 1))], axis=1)
     p = quat.mul_vec(unyaw, gpos[:, 0] - origin)
-    return g[1], w, p[1], (p[1] - p[0]) * fps
+    return inertialize.state_between(g, p, scene.render.fps / scene.render.fps_base)
 
 
 def animated_before(ob, frame):
@@ -397,14 +396,29 @@ class BakeJob:
                 pass
         return self.result
 
+    def capture_size_world(self):
+        """(4, 4) the target's object matrix without its scale about the start: the capture
+        skeleton's pose at the capture's size (a rig with the capture's own skeleton)."""
+        world = np.array(self.request.target.matrix_world)
+        return np.linalg.inv(about_start(self.start[0], self.object_scale)) @ world
+
     def continued(self):
         """The pose and velocities the target has at Frame Start when it is animated before
-        it (continue_from), for a target with the capture's skeleton at scale 1; else None."""
+        it, else None: on a rig with the capture's skeleton in the database's root frame at
+        the capture's size (continue_from), on a retargeted one in its keyed channels
+        (bridge.retarget.continue_from)."""
         request = self.request
-        if self.retarget is not None or self.object_scale != 1.0 or \
-                not animated_before(request.target, request.frame_start):
+        if not animated_before(request.target, request.frame_start):
             return None
-        return continue_from(request.target, request.scene, request.frame_start, self.db)
+        if self.retarget is not None:
+            unkeyed = retarget.unkeyed_before(self.retarget, request.target, request.scene, request.frame_start)
+            if unkeyed:
+                shown = ", ".join(unkeyed[:4]) + (f" and {len(unkeyed) - 4} more" if len(unkeyed) > 4 else "")
+                self.warnings.append(f"'{request.target.name}' is animated before Frame Start, but not on what the "
+                                     f"bake keys ({shown}): the bake starts from a standing start, not from its pose")
+                return None
+            return retarget.continue_from(self.retarget, request.target, request.scene, request.frame_start)
+        return continue_from(request.target, request.scene, request.frame_start, self.db, self.capture_size_world())
 
     def stages(self):
         """Pose the simulation, pin the feet, measure, write the keys, as a generator of the
@@ -412,26 +426,24 @@ class BakeJob:
         Blender data, and closing it half-way removes what it wrote."""
         request, db, sim, timings = self.request, self.db, self.simulation, self.timings_s
         clock = time.perf_counter()
-        world = np.array(request.target.matrix_world)
-        continued = None
+        continued = self.continued()      # animation before Frame Start: the bake starts from it
         if self.retarget is not None:
             baked = output.assemble(db, sim, self.skeleton, np.eye(4), request.match.halflife_s)
             timings["pose"] = _lap(clock)
             yield 0.1
             clock = time.perf_counter()
-            baked = retarget.transfer(self.retarget, db, baked, self.start[0], request.use_foot_locking)
+            baked = retarget.transfer(self.retarget, db, baked, self.start[0], request.use_foot_locking, continued,
+                                      request.match.halflife_s)
             timings["retarget"] = _lap(clock)
         else:
-            # Posed at the capture's size: the object matrix without its scale about the start.
-            world = np.linalg.inv(about_start(self.start[0], self.object_scale)) @ world
-            continued = self.continued()
+            world = self.capture_size_world()
             baked = output.assemble(db, sim, self.skeleton, world, request.match.halflife_s, continued)
             timings["pose"] = _lap(clock)
         yield 0.2
         if request.use_foot_locking and self.retarget is None:
             clock = time.perf_counter()
             # Continuing animation before Frame Start: the lock eases in from its pose there.
-            ease_in_s = footlock.CONTINUE_EASE_IN_S if self.retarget is None and continued is not None else 0.0
+            ease_in_s = footlock.CONTINUE_EASE_IN_S if continued is not None else 0.0
             baked = footlock.lock_feet(db, baked, self.skeleton, world, ease_in_s=ease_in_s)
             timings["foot_locking"] = _lap(clock)
             yield 0.4

@@ -3,9 +3,10 @@
 `armature.motion_matching_bone_map`), its reference pose, and the transfer (core.retarget)
 of a bake posed on the capture skeleton onto the target's bones."""
 
+import bpy
 import numpy as np
 
-from ..core import quat, retarget
+from ..core import footlock, inertialize, quat, retarget
 from ..core.skeleton import Skeleton
 from . import armature
 
@@ -119,14 +120,62 @@ def keyed_names(r):
     return list(r.skeleton.names)
 
 
-def transfer(r, db, source_baked, origin_xy, use_foot_locking):
+def keyed_channels(r, ob, scene, frames):
+    """Pose-bone rotations (F, K, 4) and hips location (F, 3) of the keyed bones
+    (keyed_names(r)) of armature `ob` posed at `frames`: the channels transfer keys."""
+    names = keyed_names(r)
+    saved = scene.frame_current
+    basis = []
+    try:
+        for f in frames:
+            scene.frame_set(int(f))
+            basis.append([np.array(ob.pose.bones[n].matrix_basis) for n in names])
+    finally:
+        scene.frame_set(saved)
+    basis = np.array(basis)
+    turn = basis[..., :3, :3] / np.linalg.norm(basis[..., :3, :3], axis=-2, keepdims=True)    # without pose scale
+    return quat.unroll(quat.from_matrix(turn), axis=0), basis[:, 0, :3, 3]
+
+
+def unkeyed_before(r, ob, scene, frame):
+    """What of armature `ob`'s animation at `frame` the keyed bones' channels do not hold:
+    keyed bones without rotation F-curves, switches (Rigify's IK/FK) at another value than
+    the bake holds them. Empty when those channels are its pose there."""
+    bag = armature.channelbag_of(ob)
+    paths = {fc.data_path for fc in bag.fcurves} if bag is not None else set()
+    missing = [n for n in keyed_names(r) if not any(f'pose.bones["{bpy.utils.escape_identifier(n)}"].rotation_{m}'
+                                                    in paths for m in ("quaternion", "euler", "axis_angle"))]
+    saved = scene.frame_current
+    try:
+        scene.frame_set(frame)
+        off = [f"{bone}['{prop}']" for bone, prop, value in switches(ob)
+               if abs(float(ob.pose.bones[bone][prop]) - value) > 1e-6]
+    finally:
+        scene.frame_set(saved)
+    return missing + off
+
+
+def continue_from(r, ob, scene, frame):
+    """(pose-bone rotations (K, 4), angular velocities (K, 3) rad/s, hips location (3,) and
+    velocity (3,) per second) of the keyed bones of armature `ob` at `frame`, from its
+    animation at frames frame - 1 and frame (keyed_channels; core.retarget.Retargeter.
+    continued's start)."""
+    rotations, location = keyed_channels(r, ob, scene, (frame - 1, frame))
+    return inertialize.state_between(rotations, location, scene.render.fps / scene.render.fps_base)
+
+
+def transfer(r, db, source_baked, origin_xy, use_foot_locking, start=None, halflife_s=0.0):
     """BakedMotion on the target's keyed bones (keyed_names(r)): the source bake (posed
-    on the capture skeleton in capture space) transferred, then with foot locking the
-    legs re-solved on the target (core.footlock.lock_feet)."""
+    on the capture skeleton in capture space) transferred; with `start` (continue_from:
+    animation before Frame Start) it starts from that pose and velocity, inertialized
+    with halflife_s (core.retarget.Retargeter.continued); then with foot locking the legs
+    re-solved on the target (core.footlock.lock_feet), eased in from the start's pose."""
     baked = r.transfer(source_baked.world_rotations, source_baked.world_positions, origin_xy,
                        rows=source_baked.rows, fps=source_baked.fps)
+    if start is not None:
+        baked = r.continued(baked, start, halflife_s)
     if use_foot_locking:
-        baked = r.plant_feet(baked, db)
+        baked = r.plant_feet(baked, db, ease_in_s=footlock.CONTINUE_EASE_IN_S if start is not None else 0.0)
     return baked
 
 

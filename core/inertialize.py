@@ -139,10 +139,49 @@ def _continued(space, rows, start, out_rot, out_pos, halflife_s, velocity_weight
     bake as one layer of its own, so that jumps soon after the start (each inertialized
     with the short half-life) do not cut it short."""
     first_g, first_w, first_v = space.velocities(rows[:1])
-    t = np.arange(len(rows)) * dt
+    first = (first_g[0], first_w[0], space.db.bone0_position[rows[0]], first_v[0])
+    return with_start_offset(out_rot, out_pos, start, first, halflife_s, velocity_weight, dt)
+
+
+def with_start_offset(rotations, positions, start, first, halflife_s, velocity_weight, dt):
+    """Rotations (T, B, 4) and positions (T, 3) (frames dt seconds apart) moved from their
+    first frame's state `first` to `start` by one offset layer: the rotation and position
+    offsets and their velocity differences (velocity_weight of them) at frame 0, decaying
+    with a critically damped spring of half-life halflife_s. start, first: (rotations
+    (B, 4), angular velocities (B, 3) rad/s, position (3,), velocity (3,) per second)."""
+    t = np.arange(len(rotations)) * dt
     r, _ = decay_spring_damper_exact(
-        quat.to_scaled_angle_axis(quat.abs(quat.mul(start[0], quat.inv(first_g[0]))))[None],
-        velocity_weight * (start[1] - first_w[0])[None], halflife_s, t[:, None, None])
-    p, _ = decay_spring_damper_exact((start[2] - space.db.bone0_position[rows[0]])[None],
-                                     velocity_weight * (start[3] - first_v[0])[None], halflife_s, t[:, None])
-    return quat.mul(quat.from_scaled_angle_axis(r), out_rot), out_pos + p
+        quat.to_scaled_angle_axis(quat.abs(quat.mul(start[0], quat.inv(first[0]))))[None],
+        velocity_weight * (start[1] - first[1])[None], halflife_s, t[:, None, None])
+    p, _ = decay_spring_damper_exact((start[2] - first[2])[None], velocity_weight * (start[3] - first[3])[None],
+                                     halflife_s, t[:, None])
+    return quat.mul(quat.from_scaled_angle_axis(r), rotations), positions + p
+
+
+def state_between(rotations, positions, fps):
+    """(rotations (B, 4), angular velocities (B, 3) rad/s, position (3,), velocity (3,) per
+    second) of the later of two frames fps apart: rotations (2, B, 4), positions (2, 3);
+    the velocities between them (inertialized_pose's and continued_channels' start)."""
+    w = quat.to_scaled_angle_axis(quat.abs(quat.mul(rotations[1], quat.inv(rotations[0])))) * fps
+    return rotations[1], w, positions[1], (positions[1] - positions[0]) * fps
+
+
+def continued_channels(rotations, location, start, fps, halflife_s, velocity_weight=1.0):
+    """Pose-bone rotations (T, K, 4) and root location (T, 3) of a bake at `fps` that starts
+    from `start`: the same channels' state where the animation before the bake leaves off
+    (state_between of its last two frames). As inertialized_pose's start: one offset layer
+    from the bake's first frame (its velocity that of frames 0 to 1) to `start`, decaying
+    with a START_HALFLIFE_SCALE times longer half-life than halflife_s. Each bone keeps the
+    quaternion sign of `start` (keys interpolated across the join do not flip)."""
+    rotations = np.asarray(rotations, dtype=np.float64)
+    location = np.asarray(location, dtype=np.float64)
+    if len(rotations) < 2:
+        return rotations.copy(), location.copy()
+    _, w, _, v = state_between(rotations[:2], location[:2], fps)
+    first = (rotations[0], w, location[0], v)
+    out_rot, out_loc = with_start_offset(rotations, location, start, first, halflife_s * START_HALFLIFE_SCALE,
+                                         velocity_weight, 1.0 / fps)
+    out_rot = quat.unroll(quat.normalize(out_rot), axis=0)
+    flip = np.sum(out_rot[0] * start[0], axis=-1) < 0.0
+    out_rot[:, flip] *= -1.0
+    return out_rot, out_loc

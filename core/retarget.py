@@ -31,6 +31,7 @@ import numpy as np
 from . import fk, ik, quat
 from .errors import MotionMatchingError
 from .footlock import lock_feet, stand_toe_height_m
+from .inertialize import continued_channels
 from .output import BakedMotion
 from .skeleton import SIDE_WORDS, Skeleton, _candidates, normalise_name
 
@@ -455,16 +456,29 @@ class Retargeter:
         hips_arm = hips_world @ inv_m[:3, :3].T + inv_m[:3, 3]
         rotations, location = fk.inverse(self.skeleton, arm_rot, hips_arm, self.local_rest)
         rotations = quat.unroll(quat.normalize(rotations), axis=0)
-        grot, gpos = fk.to_world(self.world, *fk.forward(self.skeleton, rotations, location, self.local_rest))
         rows = np.zeros(len(rotations), int) if rows is None else rows
+        return self.posed(rotations, location, rows, fps)
+
+    def posed(self, rotations, location, rows, fps):
+        """BakedMotion of pose-bone rotations (T, K, 4) and hips location (T, 3) on the keyed
+        bones, their world rotations and heads by forward kinematics."""
+        grot, gpos = fk.to_world(self.world, *fk.forward(self.skeleton, rotations, location, self.local_rest))
         return BakedMotion(fps, rotations, location, grot, gpos, rows)
 
-    def plant_feet(self, baked, db):
+    def continued(self, baked, start, halflife_s):
+        """BakedMotion `baked` (transfer's) starting from `start`: the keyed bones' channels
+        where the target's animation before the bake leaves off (rotations (K, 4), angular
+        velocities (K, 3) rad/s, hips location (3,) and velocity (3,) per second;
+        core.inertialize.continued_channels, with the bake's halflife_s)."""
+        rotations, location = continued_channels(baked.rotations, baked.root_location, start, baked.fps, halflife_s)
+        return self.posed(rotations, location, baked.rows, baked.fps)
+
+    def plant_feet(self, baked, db, ease_in_s=0.0):
         """The target's legs re-solved by core.footlock.lock_feet (two-bone IK on its thigh,
         shin and foot), with the database `db` (a core.database.Database, or anything with
         roles, contacts and toe_height (N, 2)) the bake played: toe tips in contact stay
         where they landed, every toe tip at the capture's toe height scaled by k; feet
-        keep their world rotation."""
+        keep their world rotation. ease_in_s: lock_feet's (a bake continuing an animation)."""
         toe_height = np.asarray(db.toe_height) * self.scale
         stand = stand_toe_height_m(db) if all(hasattr(db, n) for n in ("clip_starts", "clip_names", "gait")) \
             else None
@@ -477,7 +491,7 @@ class Retargeter:
             toe_height = toe_height + (reference - stand * self.scale)[None, :]
         changes = dict(roles=self.reduced_roles, toe_height=toe_height)
         legs = replace(db, **changes) if is_dataclass(db) else _LegData(contacts=db.contacts, **changes)
-        return lock_feet(legs, baked, self.skeleton, self.world)
+        return lock_feet(legs, baked, self.skeleton, self.world, ease_in_s=ease_in_s)
 
     def toe_tips(self, baked):
         """World toe tips (T, 2, 3) (left, right) of a BakedMotion on self.skeleton."""

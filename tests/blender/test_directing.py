@@ -467,17 +467,6 @@ def test_the_live_handler_goes_with_unregister(addon):
     assert addon.operators.live.on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
 
 
-def action_keys_before(action, frame):
-    """{(data path, index): [(frame, value), ...]} of an action's keys before `frame`."""
-    out = {}
-    for layer in action.layers:
-        for strip in layer.strips:
-            for bag in strip.channelbags:
-                for fc in bag.fcurves:
-                    out[fc.data_path, fc.array_index] = [tuple(k.co) for k in fc.keyframe_points if k.co[0] < frame]
-    return out
-
-
 def hips_relative_acceleration(heads, hips):
     """(T - 2, B) m/s^2 of joints relative to the hips (as core.metrics.max_joint_acceleration)."""
     rel = heads - heads[:, hips][:, None]
@@ -500,10 +489,10 @@ def test_a_bake_after_existing_animation_continues_it_and_keeps_its_keys(addon, 
         position, heading = harness.character_start(addon, walker)
         x = np.linspace(0.0, 8.0, 161)
         harness.make_path(addon, path_suite.place(np.c_[x, np.zeros_like(x)], position, heading), None)
-        before = action_keys_before(walk, 40)
+        before = bench_directing.keys_before(walk, 40)
         assert bpy.ops.motion_matching.bake() == {'FINISHED'}
         baked = walker.animation_data.action
-        assert action_keys_before(baked, 40) == before                    # keys before Frame Start as they were
+        assert bench_directing.keys_before(baked, 40) == before           # keys before Frame Start as they were
         result = addon.bridge.bake.result_for(baked.name)
         assert db.gait[result.simulation.rows[0]] == addon.core.gait.WALK   # walks on, no standing start
         heads, _ = harness.read_back(walker, baked, db.bone_names, [])
@@ -566,6 +555,71 @@ def test_the_overlay_draws_the_marks_with_their_numbers_and_frames(addon, world)
     assert geometry["marks"].shape == (2, 3) and geometry["marks"].dtype == np.float32
     assert np.allclose(geometry["marks"][:, :2], path.position_at(np.array([2.0, 6.0])), atol=1e-5)
     assert geometry["mark_labels"] == ["1  f60", "2  hold 1.5 s  run"]
+
+
+# Continuing onto a retargeted rig and onto a rig at another size (issue 18 item 7): the
+# bake starts from the pose and velocities the rig has at Frame Start (inertialized), the
+# keys before it stay as they were.
+# Rigify's deformation bones are judged on the legs: its upper spine, neck and arms (DEF
+# and FK controls alike, read back) step sideways and back every few steps in a plain bake
+# too, through Rigify's own mechanism; the keyed controls are judged by forward kinematics
+# of the channels the bake keys (bridge.retarget.keyed_channels).
+RIGIFY_LEGS = ("DEF-spine",) + tuple(f"DEF-{b}.{x}" for x in ("L", "R") for b in ("thigh", "shin", "foot", "toe"))
+
+
+def test_a_bake_continues_a_walk_on_a_capture_skeleton_rig_at_twice_its_size(addon, world):
+    target, db, _ = world
+    join, own, kept = bench_directing.continuation(addon, harness, db, target, scale=2.0)
+    assert kept                                                       # keys before Frame Start as they were
+    assert join <= own, (join, own)
+
+
+def keyed_heads(addon, db, rig, action):
+    """World heads (T, K, 3) over the action's frames of the bones a bake keys on the
+    retargeted `rig` (the hips' first), by forward kinematics of their channels."""
+    retarget, scene = addon.bridge.retarget, bpy.context.scene
+    r = retarget.retargeter(rig, db, scene)
+    start, end = (int(round(f)) for f in action.frame_range)
+    rotations, location = retarget.keyed_channels(r, rig, scene, range(start, end + 1))
+    return r.posed(rotations, location, None, FPS).world_positions
+
+
+def test_a_bake_continues_a_walk_baked_onto_a_rigify_rig(addon, world):
+    """A walk baked onto a Rigify-generated rig from frame 1, then a bake from Frame Start
+    40 (mid-walk): across the join (frames 37 to 43) no keyed control nor leg bone
+    accelerates relative to the hips more than in that walk after its first second (its
+    start from standing)."""
+    target, db, _ = world
+    settings = bpy.context.scene.motion_matching
+    rig = harness.make_rigify_rig("ContinuedRigify", location=(0.0, 4.0, 0.0))
+    settings.target = rig
+    try:
+        straight_path(addon, rig, 8.0)
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        walk = rig.animation_data.action
+        own = [hips_relative_acceleration(heads, 0)[FPS:].max()
+               for heads in (keyed_heads(addon, db, rig, walk), harness.read_back(rig, walk, RIGIFY_LEGS, [])[0])]
+        settings.frame_start = 40
+        straight_path(addon, rig, 8.0)
+        before = bench_directing.keys_before(walk, 40)
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = rig.animation_data.action
+        assert bench_directing.keys_before(baked, 40) == before           # keys before Frame Start as they were
+        join = 40 - int(baked.frame_range[0])
+        across = [hips_relative_acceleration(heads, 0)[join - 4:join + 3].max()    # centred on frames 37 .. 43
+                  for heads in (keyed_heads(addon, db, rig, baked), harness.read_back(rig, baked, RIGIFY_LEGS, [])[0])]
+        assert across[0] <= own[0] and across[1] <= own[1], (across, own)
+        # Animation on other channels than the bake keys (here the chest's rotation gone)
+        # is not a pose to start from: a standing start, and the bake says so.
+        bag = baked.layers[0].strips[0].channelbag(rig.animation_data.action_slot)
+        for fc in [fc for fc in bag.fcurves if fc.data_path == 'pose.bones["chest"].rotation_quaternion']:
+            bag.fcurves.remove(fc)
+        result = harness.bake(addon)
+        assert any("not on what the bake keys (chest)" in w for w in result.warnings), result.warnings
+    finally:
+        settings.frame_start, settings.target = 1, target
+        for ob in (rig, bpy.data.objects.get(rig.name + "_metarig")):
+            bpy.data.objects.remove(ob)
 
 
 # --- facing targets moved by a parent or a constraint (issue 18 items 4 and 5) --------------

@@ -285,3 +285,34 @@ def test_clips_whose_rest_poses_differ_convert_to_the_reference_skeleton_exactly
     # Another hierarchy is not converted (it keeps the clear "another skeleton" error).
     other = Skeleton(list(reference.names), np.roll(reference.parents, 1), reference.rest, reference.lengths)
     assert not retarget.differs_only_in_rest(reference, other)
+
+
+def test_a_continued_transfer_starts_from_the_animation_before_it_and_settles_on_the_bake():
+    """Retargeter.continued (core.inertialize.continued_channels): the keyed channels start
+    at the pose and velocity the target's own animation has where the bake begins, and
+    the offset decays onto the transfer (its half-life START_HALFLIFE_SCALE x 0.1 s)."""
+    from core import inertialize
+    src = skeleton()
+    tgt = skeleton(rename=MIXAMO, roll=np.pi)
+    r = retarget.Retargeter(src, index_of(src), tgt, index_of(tgt), np.eye(4))
+    baked = r.transfer(*random_motion(src, frames=120), np.zeros(2))
+    before = r.transfer(*random_motion(src, frames=11, angle=0.5), np.zeros(2))     # the same sway, larger
+    start = inertialize.state_between(before.rotations[9:], before.root_location[9:] + 0.05, 30.0)
+    out = r.continued(baked, start, 0.1)
+
+    def turn(a, b):
+        return np.linalg.norm(quat.to_scaled_angle_axis(quat.abs(quat.mul(a, quat.inv(b)))), axis=-1)
+
+    assert turn(out.rotations[0], start[0]).max() < 1e-9                     # the start's pose ...
+    assert np.all(np.sum(out.rotations[0] * start[0], axis=-1) > 0.0)         # ... and quaternion signs
+    assert np.abs(out.root_location[0] - start[2]).max() < 1e-9
+    # Its velocity: the first step moves as the animation before it did, not as the bake.
+    _, w, _, v = inertialize.state_between(out.rotations[:2], out.root_location[:2], 30.0)
+    _, w_bake, _, v_bake = inertialize.state_between(baked.rotations[:2], baked.root_location[:2], 30.0)
+    assert np.abs(w - start[1]).max() < 0.2 * np.abs(w_bake - start[1]).max()
+    assert np.abs(v - start[3]).max() < 0.2 * np.abs(v_bake - start[3]).max()
+    assert turn(out.rotations[-1], baked.rotations[-1]).max() < 1e-2          # settled on the bake after 4 s
+    assert np.abs(out.root_location[-1] - baked.root_location[-1]).max() < 1e-3
+    # The world pose is the channels' (forward kinematics), as transfer's is.
+    _, heads = fk.forward(tgt, out.rotations, out.root_location)
+    assert np.abs(out.world_positions - heads).max() < 1e-9
