@@ -561,9 +561,11 @@ def test_the_overlay_draws_the_marks_with_their_numbers_and_frames(addon, world)
 # bake starts from the pose and velocities the rig has at Frame Start (inertialized), the
 # keys before it stay as they were.
 # Rigify's deformation bones are judged on the legs: its upper spine, neck and arms (DEF
-# and FK controls alike, read back) step sideways and back every few steps in a plain bake
-# too, through Rigify's own mechanism; the keyed controls are judged by forward kinematics
-# of the channels the bake keys (bridge.retarget.keyed_channels).
+# and FK controls alike, read back) jump sideways and back every few steps in a plain bake
+# too (MCH-spine.003 copies the chest control at half influence, and that half-way blend
+# flips as the baked chest's turn from its rest, near 180 degrees, crosses it); the keyed
+# controls are judged by forward kinematics of the channels the bake keys
+# (bridge.retarget.keyed_channels).
 RIGIFY_LEGS = ("DEF-spine",) + tuple(f"DEF-{b}.{x}" for x in ("L", "R") for b in ("thigh", "shin", "foot", "toe"))
 
 
