@@ -103,7 +103,9 @@ def retargeter(ob, db, scene, bone_map=None, frame=None):
     body = retarget.detect_body_map(full.names, full.parents, bone_map)
     index = retarget.check_body_map(body, full.names, full.parents, full.rest, ob.name)
     reference = _pose_at(ob, scene, frame, full.names) if frame is not None else None
-    return retarget.Retargeter(source_skeleton(db), source_index(db), full, index, np.array(ob.matrix_world),
+    source = source_skeleton(db)
+    return retarget.Retargeter(source, source_index(db), full, index, np.array(ob.matrix_world),
+                               source_references=retarget.capture_references(db, source),
                                target_reference=reference)
 
 

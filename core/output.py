@@ -69,7 +69,12 @@ def assemble(db, sim, skeleton, matrix_world, halflife_s, start=None):
 def clip_world_pose(db, clip, skeleton, matrix_world=np.eye(4)):
     """World rotations (F, B, 4) and positions (F, B, 3) of database clip `clip` played as
     captured, on `skeleton` (for comparing a bake with its source)."""
-    rows = np.arange(db.clip_starts[clip], db.clip_starts[clip + 1])
+    return rows_world_pose(db, np.arange(db.clip_starts[clip], db.clip_starts[clip + 1]), skeleton, matrix_world)
+
+
+def rows_world_pose(db, rows, skeleton, matrix_world=np.eye(4)):
+    """World rotations (F, B, 4) and positions (F, B, 3) of database rows (F,) as captured,
+    on `skeleton`."""
     pos, rot = root_bone_world(db.root_position[rows], db.root_heading[rows], db.bone0_position[rows],
                                db.bone0_rotation[rows])
     rotations, location = target_channels(skeleton, matrix_world, db.rotations[rows], pos, rot)

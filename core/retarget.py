@@ -12,8 +12,14 @@ where D(t) = source_world(t) . source_reference^-1 is the source bone's rotation
 from its reference pose, Y turns the target's reference about the vertical so it faces
 where the source's faces, and A (limbs only) turns the target bone's reference direction
 onto the source bone's, so a T-pose rig follows an A-pose capture (twist is kept as the
-target's reference has it). Each rig's reference is its rest pose unless another pose
-is given (a frame of the target).
+target's reference has it). The hips, spine, neck and head have no A: their references
+must be the same pose. The target's is its rest pose unless another is given (a frame of
+the target); the source's is whichever of the capture's poses (capture_references: its
+rest, and its standing pose) holds its torso as the target's does (closest_reference).
+An upright rig (Rigify, Mixamo, Unreal) is so matched against the capture standing: the
+ACCAD files' rest bends the spine about 60 degrees forward, and against it an upright
+rig's torso would bend back by as much; a copy of the capture's own skeleton against its
+rest.
 
 Proportions: the scale k = target leg length / source leg length. The path is matched
 in capture space (scaled by 1/k about the start), and hips translation and root motion
@@ -326,6 +332,51 @@ def _next_head(rig, role, heads, rot):
     return quat.mul_vec(rot[i], np.array([0.0, 1.0, 0.0]))
 
 
+def torso_up(rig, heads):
+    """Unit vector (3,) from the hips' head to the head's (else the chest's) in a pose of
+    heads (B, 3)."""
+    top = rig.index.get("head", rig.index.get("chest"))
+    if top is None:
+        return np.array([0.0, 0.0, 1.0])
+    up = heads[top] - heads[rig.index["hips"]]
+    return up / max(np.linalg.norm(up), 1e-12)
+
+
+def closest_reference(rig, candidates, target_up):
+    """The pose (rotations (B, 4), heads (B, 3)) among candidates whose torso (torso_up)
+    leans from the vertical (+z) as much as target_up (3,) does."""
+    tilt = np.arccos(np.clip(target_up[2], -1.0, 1.0))
+    return min(candidates, key=lambda pose: abs(np.arccos(np.clip(torso_up(rig, pose[1])[2], -1.0, 1.0)) - tilt))
+
+
+def standing_row(db):
+    """The database row in the middle of its longest standing run (core.gait.STAND frames
+    within one clip), or None when no frame stands."""
+    from .gait import STAND
+    best, where = 0, None
+    for c in range(len(db.clip_names)):
+        lo, hi = int(db.clip_starts[c]), int(db.clip_starts[c + 1])
+        standing = np.concatenate([[False], db.gait[lo:hi] == STAND, [False]])
+        edges = np.flatnonzero(standing[1:] != standing[:-1]).reshape(-1, 2)
+        for a, b in edges:
+            if b - a > best:
+                best, where = b - a, lo + (a + b) // 2
+    return where
+
+
+def capture_references(db, skeleton):
+    """The capture's candidate reference poses on `skeleton` (its own, the database's), as
+    (rotations (B, 4), heads (B, 3)) in capture space: its rest, and its standing pose
+    (standing_row) when it has one (see closest_reference)."""
+    from .output import rows_world_pose
+    poses = [global_pose(skeleton)]
+    row = standing_row(db)
+    if row is not None:
+        rot, pos = rows_world_pose(db, np.array([row]), skeleton)
+        poses.append((rot[0], pos[0]))
+    return tuple(poses)
+
+
 def leg_length(rig, heads):
     """Mean of both legs' thigh-to-shin-to-foot head distances, metres."""
     total = 0.0
@@ -339,12 +390,14 @@ class Retargeter:
     """Transfer from a source skeleton (the database's) onto a target skeleton.
 
     source, target: core.skeleton.Skeleton (armature space); source_index, target_index:
-    role -> bone index (check_body_map). source_reference: armature-space (rotations (B, 4),
-    heads (B, 3)) of the source's reference pose (None: rest); target_reference likewise
-    for the target. target_world: the target object's matrix_world (4, 4).
+    role -> bone index (check_body_map). source_references: candidate reference poses of
+    the source, each armature-space (rotations (B, 4), heads (B, 3)) (capture_references;
+    None: its rest), of which the one closest to the target's is used (closest_reference);
+    target_reference: the target's (None: rest). target_world: the target object's
+    matrix_world (4, 4).
     """
 
-    def __init__(self, source, source_index, target, target_index, target_world, source_reference=None,
+    def __init__(self, source, source_index, target, target_index, target_world, source_references=None,
                  target_reference=None):
         self.source = _rig(source, source_index)
         self.target = _rig(target, target_index)
@@ -352,12 +405,13 @@ class Retargeter:
         self.world = m
         self.object_scale = float(np.cbrt(np.linalg.det(m[:3, :3])))
         self.object_rot = quat.from_matrix(m[:3, :3] / self.object_scale)
-        s_rot, s_pos = source_reference if source_reference is not None else global_pose(source)
         t_rot, t_pos = target_reference if target_reference is not None else global_pose(target)
         self.reference_toe_height = self._toe_tip_heights(target, target_index, t_rot, t_pos, m)
         # The target's reference in world space, then turned to face where the source faces.
         t_rot = quat.mul(self.object_rot, t_rot)
         t_pos = t_pos @ m[:3, :3].T + m[:3, 3]
+        s_rot, s_pos = closest_reference(self.source, source_references or (global_pose(source),),
+                                         torso_up(self.target, t_pos))
         yaw = _facing(s_pos, source_index["left_thigh"], source_index["right_thigh"]) - \
             _facing(t_pos, target_index["left_thigh"], target_index["right_thigh"])
         y = quat.from_angle_z(yaw)

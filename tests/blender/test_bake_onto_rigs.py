@@ -55,16 +55,16 @@ def keyed_bones(ob):
     return bones, values
 
 
-JUDGED = ["hips", "left_thigh", "right_thigh", "left_shin", "right_shin", "left_foot", "right_foot"]
+JUDGED = ["hips", "left_thigh", "right_thigh", "left_shin", "right_shin", "left_foot", "right_foot", "chest",
+          "head", "left_upperarm", "right_upperarm"]
 # The deformation bones each rig is judged on (read back from Blender), per role.
-DEFORM = {
-    "metarig": {"hips": "spine", **{f"{s}_{p}": f"{p}.{s[0].upper()}" for s in ("left", "right")
-                                    for p in ("thigh", "shin", "foot", "toe")}},
-    "child": {"hips": "spine", **{f"{s}_{p}": f"{p}.{s[0].upper()}" for s in ("left", "right")
-                                  for p in ("thigh", "shin", "foot", "toe")}},
-    "rigify": {"hips": "DEF-spine", **{f"{s}_{p}": f"DEF-{p}.{s[0].upper()}" for s in ("left", "right")
-                                       for p in ("thigh", "shin", "foot", "toe")}},
-}
+_META = {"hips": "spine", "chest": "spine.003", "head": "spine.006",
+         **{f"{s}_{p}": f"{bone}.{s[0].upper()}" for s in ("left", "right")
+            for p, bone in (("thigh", "thigh"), ("shin", "shin"), ("foot", "foot"), ("toe", "toe"),
+                            ("upperarm", "upper_arm"))}}
+DEFORM = {"metarig": _META, "child": _META, "rigify": {role: f"DEF-{bone}" for role, bone in _META.items()}}
+UPPER_BODY_LEAN_DEG = 20.0     # mean lean of the hips-to-head line from the vertical on a straight walk
+UPPER_BODY_ACCELERATION_M_S2 = 40.0   # the head and upper arms relative to the hips, at most (a flipping chest blend jumps far above)
 _bakes = {}
 
 
@@ -147,6 +147,26 @@ def test_a_bake_onto_a_rigify_rig_follows_the_path_on_its_deformation_bones(addo
         assert ahead.mean() > 0.01 and np.percentile(ahead, 5) > -0.01, (side, ahead.mean(), ahead.min())
     sheet = {"path_error_mean_m": error[skip:].mean(), "sliding_m_s": sliding, "grounded": grounded}
     print(kind, sheet)
+
+
+@pytest.mark.parametrize("kind", ["metarig", "rigify", "child"])
+def test_the_upper_body_walks_upright_with_its_arms_on_their_own_sides(addon, world, kind):
+    """The spine, head and arms read back from the deformation bones: the ACCAD capture's
+    rest bends its spine about 60 degrees, so an upright rig is matched against the
+    capture standing (core.retarget.closest_reference), not against that rest."""
+    ob, r, path, heads, tips = bake_onto(addon, world, kind)
+    spine = heads["head"] - heads["hips"]
+    lean = np.degrees(np.arccos(spine[:, 2] / np.linalg.norm(spine, axis=1)))
+    assert lean[FPS:].mean() <= UPPER_BODY_LEAN_DEG and lean.max() <= 2 * UPPER_BODY_LEAN_DEG, (lean.mean(), lean.max())
+    across = heads["right_thigh"] - heads["left_thigh"]          # the body's left-to-right
+    arms = heads["right_upperarm"] - heads["left_upperarm"]
+    assert np.all(np.sum(arms[:, :2] * across[:, :2], axis=1) > 0.0)  # the left arm stays on the left
+    peaks = {}
+    for role in ("head", "left_upperarm", "right_upperarm"):
+        relative = heads[role] - heads["hips"]
+        peaks[role] = np.linalg.norm(np.diff(relative, 2, axis=0), axis=1).max() * FPS ** 2 / max(r.scale, 1.0)
+    assert max(peaks.values()) <= UPPER_BODY_ACCELERATION_M_S2, peaks
+    print(kind, "lean mean %.1f max %.1f deg" % (lean[FPS:].mean(), lean.max()), peaks)
 
 
 def test_a_rigify_rig_stands_on_the_floor_as_its_reference_pose_does(addon, world):

@@ -316,3 +316,30 @@ def test_a_continued_transfer_starts_from_the_animation_before_it_and_settles_on
     # The world pose is the channels' (forward kinematics), as transfer's is.
     _, heads = fk.forward(tgt, out.rotations, out.root_location)
     assert np.abs(out.world_positions - heads).max() < 1e-9
+
+
+def test_the_source_reference_is_the_capture_pose_that_holds_its_torso_as_the_target_does():
+    """core.retarget.closest_reference: an upright target gets the upright candidate, a
+    target leaning 60 degrees the one leaning as much (a copy of the capture's own rest)."""
+    from types import SimpleNamespace
+    rig = SimpleNamespace(index={"hips": 0, "head": 1})
+
+    def pose(lean_deg):
+        a = np.radians(lean_deg)
+        return quat.identity((2,)), np.array([[0.0, 0.0, 1.0], [np.sin(a) * 0.6, 0.0, 1.0 + np.cos(a) * 0.6]])
+
+    bent, standing = pose(60.0), pose(5.0)
+    up = lambda deg: np.array([np.sin(np.radians(deg)), 0.0, np.cos(np.radians(deg))])
+    assert retarget.closest_reference(rig, (bent, standing), up(0.0)) is standing
+    assert retarget.closest_reference(rig, (bent, standing), up(58.0)) is bent
+    assert retarget.closest_reference(rig, (bent,), up(0.0)) is bent
+
+
+def test_the_standing_row_is_the_middle_of_the_longest_standing_run_within_a_clip():
+    from types import SimpleNamespace
+    from core.gait import STAND, WALK
+    gait = np.array([STAND] * 3 + [WALK] * 2 + [STAND] * 4 + [STAND] * 5 + [WALK])   # clips: 0-8, 9-14
+    db = SimpleNamespace(clip_names=["a", "b"], clip_starts=np.array([0, 9, 15]), gait=gait)
+    assert retarget.standing_row(db) == 9 + 5 // 2            # the 5-frame run of clip b, not 4 + 5 across clips
+    assert retarget.standing_row(SimpleNamespace(clip_names=["a"], clip_starts=np.array([0, 2]),
+                                                 gait=np.array([WALK, WALK]))) is None
