@@ -560,13 +560,10 @@ def test_the_overlay_draws_the_marks_with_their_numbers_and_frames(addon, world)
 # Continuing onto a retargeted rig and onto a rig at another size (issue 18 item 7): the
 # bake starts from the pose and velocities the rig has at Frame Start (inertialized), the
 # keys before it stay as they were.
-# Rigify's deformation bones are judged on the legs: its upper spine, neck and arms (DEF
-# and FK controls alike, read back) jump sideways and back every few steps in a plain bake
-# too (MCH-spine.003 copies the chest control at half influence, and that half-way blend
-# flips as the baked chest's turn from its rest, near 180 degrees, crosses it); the keyed
-# controls are judged by forward kinematics of the channels the bake keys
-# (bridge.retarget.keyed_channels).
-RIGIFY_LEGS = ("DEF-spine",) + tuple(f"DEF-{b}.{x}" for x in ("L", "R") for b in ("thigh", "shin", "foot", "toe"))
+# Rigify is judged on the controls the bake keys (forward kinematics of their channels,
+# bridge.retarget.keyed_channels) and on its deformation bones read back.
+RIGIFY_DEFORM = ("DEF-spine", "DEF-spine.003", "DEF-spine.006") + \
+    tuple(f"DEF-{b}.{x}" for x in ("L", "R") for b in ("upper_arm", "thigh", "shin", "foot", "toe"))
 
 
 def test_a_bake_continues_a_walk_on_a_capture_skeleton_rig_at_twice_its_size(addon, world):
@@ -588,7 +585,7 @@ def keyed_heads(addon, db, rig, action):
 
 def test_a_bake_continues_a_walk_baked_onto_a_rigify_rig(addon, world):
     """A walk baked onto a Rigify-generated rig from frame 1, then a bake from Frame Start
-    40 (mid-walk): across the join (frames 37 to 43) no keyed control nor leg bone
+    40 (mid-walk): across the join (frames 37 to 43) no keyed control nor deformation bone
     accelerates relative to the hips more than in that walk after its first second (its
     start from standing)."""
     target, db, _ = world
@@ -600,7 +597,7 @@ def test_a_bake_continues_a_walk_baked_onto_a_rigify_rig(addon, world):
         assert bpy.ops.motion_matching.bake() == {'FINISHED'}
         walk = rig.animation_data.action
         own = [hips_relative_acceleration(heads, 0)[FPS:].max()
-               for heads in (keyed_heads(addon, db, rig, walk), harness.read_back(rig, walk, RIGIFY_LEGS, [])[0])]
+               for heads in (keyed_heads(addon, db, rig, walk), harness.read_back(rig, walk, RIGIFY_DEFORM, [])[0])]
         settings.frame_start = 40
         straight_path(addon, rig, 8.0)
         before = bench_directing.keys_before(walk, 40)
@@ -609,7 +606,7 @@ def test_a_bake_continues_a_walk_baked_onto_a_rigify_rig(addon, world):
         assert bench_directing.keys_before(baked, 40) == before           # keys before Frame Start as they were
         join = 40 - int(baked.frame_range[0])
         across = [hips_relative_acceleration(heads, 0)[join - 4:join + 3].max()    # centred on frames 37 .. 43
-                  for heads in (keyed_heads(addon, db, rig, baked), harness.read_back(rig, baked, RIGIFY_LEGS, [])[0])]
+                  for heads in (keyed_heads(addon, db, rig, baked), harness.read_back(rig, baked, RIGIFY_DEFORM, [])[0])]
         assert across[0] <= own[0] and across[1] <= own[1], (across, own)
         # Animation on other channels than the bake keys (here the chest's rotation gone)
         # is not a pose to start from: a standing start, and the bake says so.
