@@ -277,17 +277,25 @@ def test_the_batch_bake_takes_marks_in_its_json_path(addon, world, tmp_path):
 STRAFE_ROOT_PATH_M = 0.08      # the matched root's mean distance to the path while strafing past a target
 
 
-def strafe_past(addon, world, ob, car):
-    """Bake `ob` with a mark at 1 m facing `car`, read back; (BakeResult, the scene frames
-    k (K,) while 1.5-9 m along, hips (K, 2) and facing (K,) radians there)."""
+def bake_facing_read_back(addon, world):
+    """Bake through the operator, read back; (BakeResult, heads (T, B, 3), facing (T,)
+    radians), the target's action restored."""
     target, db, (action, slot) = world
-    add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
     assert bpy.ops.motion_matching.bake() == {'FINISHED'}
     baked = target.animation_data.action
     result = addon.bridge.bake.result_for(baked.name)
     facing = read_back_heading(target, db, baked)
     heads, _ = harness.read_back(target, baked, db.bone_names, [])
     target.animation_data.action, target.animation_data.action_slot = action, slot
+    return result, heads, facing
+
+
+def strafe_past(addon, world, ob, car):
+    """Bake `ob` with a mark at 1 m facing `car`, read back; (BakeResult, the scene frames
+    k (K,) while 1.5-9 m along, hips (K, 2) and facing (K,) radians there)."""
+    db = world[1]
+    add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
+    result, heads, facing = bake_facing_read_back(addon, world)
     sim = result.simulation
     frames = np.flatnonzero((sim.path_s >= 1.5) & (sim.path_s < 9.0))
     k = np.clip(np.round(frames / db.fps * FPS).astype(int), 0, len(facing) - 1)
@@ -696,7 +704,7 @@ def test_a_target_moved_by_a_parent_or_constraint_is_faced_where_it_is_at_each_f
 def test_a_hold_faces_a_moving_target_where_it_is_during_the_hold(addon, world):
     """A car driving past 3 m to the left at 1 m/s while the character holds 3 s at 4 m: it
     turns with the car (where the car was at Frame Start is 6 m behind the mark)."""
-    target, db, (action, slot) = world
+    target, db, _ = world
     scene = bpy.context.scene
     ob = straight_path(addon, target, 8.0)
     position, heading = harness.character_start(addon, target)
@@ -706,12 +714,7 @@ def test_a_hold_faces_a_moving_target_where_it_is_during_the_hold(addon, world):
     car = carried(scene, carrier, 'parent')
     try:
         add_marks(ob, [(4.0, dict(hold=3.0, facing_mode='TARGET', facing_target=car))])
-        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-        baked = target.animation_data.action
-        result = addon.bridge.bake.result_for(baked.name)
-        facing = read_back_heading(target, db, baked)
-        heads, _ = harness.read_back(target, baked, db.bone_names, [])
-        target.animation_data.action, target.animation_data.action_slot = action, slot
+        result, heads, facing = bake_facing_read_back(addon, world)
         arrive_s, leave_s = addon.core.marks.hold_facings(result.path, result_marks(addon))[0][:2]
         late_in_hold = np.arange(int((0.5 * (arrive_s + leave_s)) * FPS), int(leave_s * FPS))
         car_xy = world_xy_at_frames(scene, car, start + late_in_hold)
