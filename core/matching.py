@@ -263,7 +263,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
 
     def make_future():
         future = future_trajectory(path, demand_s(), position, times, settings.trajectory_mode,
-                                   settings.blend_range_s)
+                                   settings.blend_range_s, on_clock=settings.follow_clock)
         tangents = future.directions
         future.directions = facing.directions(future, position, heading)
         if record:

@@ -23,6 +23,7 @@ import numpy as np
 from .features import FUTURE_TIMES_S
 
 MIN_MOTION_M_S = 1e-6      # slower than this the trajectory has no tangent of its own
+STANDING_PATH_M_S = 0.2    # on a clock, a path slower than this stands (a hold): the facing is its own
 
 
 @dataclass
@@ -42,9 +43,11 @@ class Future:
     arrived: bool
 
 
-def future_trajectory(path, s_now, position_xy, times_s=FUTURE_TIMES_S, mode='BLEND', blend_range_s=1.0):
+def future_trajectory(path, s_now, position_xy, times_s=FUTURE_TIMES_S, mode='BLEND', blend_range_s=1.0,
+                      on_clock=False):
     """Future trajectory of a character at position_xy (2,) whose progress on `path` is
-    s_now metres (from path.nearest_forward), at times_s (K,) seconds ahead.
+    s_now metres (from path.nearest_forward, or on_clock: where the path's clock is, which
+    the character may be ahead of or behind), at times_s (K,) seconds ahead.
 
     mode 'BLEND': the paper's cosine re-connection over blend_range_s seconds.
     mode 'DIRECT': a straight line to the nearest path point at the path's speed, then the
@@ -61,8 +64,17 @@ def future_trajectory(path, s_now, position_xy, times_s=FUTURE_TIMES_S, mode='BL
         positions, velocities, s = direct_future(path, s_now, position_xy, tau)
     else:
         raise ValueError(f"Unknown trajectory mode {mode!r}: use 'BLEND' or 'DIRECT'")
-    moving = s < path.length - 1e-9
-    directions = facing_from_velocity(velocities, moving, path.tangent_at(s))
+    tangents = path.tangent_at(s)
+    # Where the blend's velocity goes against the path (a character ahead of the path's
+    # clock, as a little past a hold's mark: the pull back outweighs the path's own slow
+    # motion), and on a clock where the path stands (a hold: its pull is then all there
+    # is of the velocity), the future keeps the facing it had (or the path's): the
+    # character waits, it does not turn round to walk back.
+    along = np.sum(velocities * tangents, axis=-1)
+    moving = (s < path.length - 1e-9) & (along >= -MIN_MOTION_M_S)
+    if on_clock:
+        moving &= path.speed_at(s) >= STANDING_PATH_M_S
+    directions = facing_from_velocity(velocities, moving, tangents)
     arrived = bool(np.max(s, initial=s_now) >= path.length - 1e-9)
     return Future(times_s=tau, positions=positions, directions=directions, path_s=s,
                   arrived=arrived)

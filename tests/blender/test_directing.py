@@ -104,11 +104,22 @@ def test_three_timing_marks_are_met_within_two_frames_and_20_cm(addon, world):
         assert off_m <= ARRIVAL_M, (distance, frame, off_m)
 
 
-def test_a_two_second_hold_stands_still_and_walks_on(addon, world):
-    target, db, _ = world
+@pytest.mark.parametrize("start", ["standing", "from_a_bake"])
+def test_a_two_second_hold_stands_still_and_walks_on(addon, world, start):
+    """From the character's standing clip, and from the first frame of a zigzag bake left
+    on it (another start pose: the walk reaches the mark a little past the path's clock,
+    and the hold must not turn it round to walk back)."""
+    target, db, (action, slot) = world
+    if start == "from_a_bake":
+        harness.suite_path(addon, "zigzag", target)
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        world = (target, db, (target.animation_data.action, target.animation_data.action_slot))
     ob = straight_path(addon, target, 10.0)
     add_marks(ob, [(5.0, dict(hold=HOLD_S))])
-    hips, result = bake_read_back(addon, world)
+    try:
+        hips, result = bake_read_back(addon, world)
+    finally:
+        target.animation_data.action, target.animation_data.action_slot = action, slot
     still = ground_speed(hips, FPS) < HOLD_STILL_M_S
     longest, run = 0, 0
     for s in still:

@@ -145,3 +145,15 @@ def test_root_local_convention():
 def test_unknown_mode_raises():
     with pytest.raises(ValueError, match="BLEND"):
         trajectory.future_trajectory(straight_path(), 0.0, [0, 0], mode='SPLINE')
+
+
+def test_a_character_a_little_past_a_hold_faces_along_the_path_not_back_at_its_mark():
+    """A 2 s hold at 3 m (core.marks.scheduled_path: the path's clock stands still there):
+    a character 0.2 m past the mark, while the clock is at it, is pulled back by the blend
+    and still faces the way the path goes (not back at its mark)."""
+    from core import marks
+    held = marks.scheduled_path(straight_path(6.0), (marks.Mark(number=1, distance_m=3.0, hold_s=2.0),), 1,
+                                30.0, (0.3, 3.0))
+    future = trajectory.future_trajectory(held, 3.0, [3.2, 0.0], on_clock=True)
+    assert np.all(future.path_s < 3.05) and np.all(future.positions[:, 0] < 3.2)   # held, pulled back
+    assert np.all(future.directions[:, 0] > 0.99), future.directions               # facing +x, along the path
