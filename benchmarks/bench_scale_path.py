@@ -121,7 +121,10 @@ def interleaved_ratio(addon, target, mode, short_s, long_s, position, heading, c
     """The simulation's CPU ms per frame on the long path and on the short one, measured
     in turns in one process (a chunk of the long bake, then a whole short bake, and again)
     so that the machine's load changes hit both alike; each bake's first chunk (its set-up)
-    is left out. {'short_ms_per_frame', 'long_ms_per_frame', 'ratio'}."""
+    is left out. The CPU time is the bake's own thread's: OpenBLAS's worker threads spin on
+    for a while after a multi-threaded product in a bake's set-up, and the process's CPU
+    time counted that spin on every short bake (half its cost) and on one chunk in many of
+    the long one. {'short_ms_per_frame', 'long_ms_per_frame', 'ratio'}."""
     import bpy
     import harness
 
@@ -137,19 +140,19 @@ def interleaved_ratio(addon, target, mode, short_s, long_s, position, heading, c
     short_cpu = short_frames = long_cpu = 0.0
     done = False
     while not done:
-        started = time.process_time()
+        started = time.thread_time()
         for _ in range(chunk_yields):
             if next(steps, None) is None:
                 done = True
                 break
-        long_cpu += time.process_time() - started
+        long_cpu += time.thread_time() - started
         short_job = job(short_s)
         short_steps = short_job.steps()
         next(short_steps)
-        started = time.process_time()
+        started = time.thread_time()
         for _ in short_steps:
             pass
-        short_cpu += time.process_time() - started
+        short_cpu += time.thread_time() - started
         short_frames += len(short_job.simulation.rows) - 30          # (the first yield: 30 frames)
     long_frames = len(long_job.simulation.rows) - 30
     short_ms, long_ms = 1000.0 * short_cpu / short_frames, 1000.0 * long_cpu / long_frames
@@ -185,7 +188,7 @@ def table_lines(result):
         lines.append("")
         lines.append(f"{mode}, interleaved (chunks of the {r['long_s']:g} s bake in turn with whole {r['short_s']:g} s "
                      f"bakes, one process): simulation {r['short_ms_per_frame']:.3f} -> {r['long_ms_per_frame']:.3f} "
-                     f"CPU ms/frame, {r['ratio']:.2f}x (goal: within {goal - 1:.0%}: {met})")
+                     f"CPU ms/frame of the bake's thread, {r['ratio']:.2f}x (goal: within {goal - 1:.0%}: {met})")
     return lines
 
 
