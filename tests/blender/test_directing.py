@@ -475,15 +475,18 @@ def test_escape_in_the_live_session_turns_live_off_and_stops_the_rebakes(addon, 
         target.animation_data.action, target.animation_data.action_slot = action, slot
 
 
-def test_the_live_handler_goes_with_unregister(addon):
-    handler = addon.operators.live.on_depsgraph_update
+def test_the_live_handlers_go_with_unregister(addon):
+    handlers = addon.operators.live.HANDLERS        # the depsgraph update and the file load ones
+    assert {name for name, _ in handlers} == {"depsgraph_update_post", "load_pre", "load_post"}
     addon.unregister()
     try:
-        assert handler not in bpy.app.handlers.depsgraph_update_post
+        for name, handler in handlers:
+            assert handler not in getattr(bpy.app.handlers, name), name
         assert not hasattr(bpy.types, "MOTION_MATCHING_OT_live_session")
     finally:
         addon.register()
-    assert addon.operators.live.on_depsgraph_update in bpy.app.handlers.depsgraph_update_post
+    for name, handler in addon.operators.live.HANDLERS:
+        assert handler in getattr(bpy.app.handlers, name), name
 
 
 def hips_relative_acceleration(heads, hips):
