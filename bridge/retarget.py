@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 
 from ..core import footlock, inertialize, quat, retarget
-from ..core.skeleton import Skeleton
+from ..core.skeleton import Skeleton, bone_offsets
 from . import armature
 
 BONE_MAP_PROP = "motion_matching_bone_map"
@@ -29,10 +29,15 @@ def reference_frame(ob):
     return int(settings.reference_frame)
 
 
+SAME_LENGTH_RTOL = 0.01       # bone offsets within this share (and 1 mm) of the capture's: the same actor
+
+
 def uses_capture_skeleton(ob, db, bone_map=None):
-    """True when the target has the database's bones with the same parents and no bone map
-    was set by hand (bone_map: role -> bone, None: the one stored on `ob`): the plain bake
-    keys it directly."""
+    """True when the target has the database's bones with the same parents and the same
+    bone offset lengths (SAME_LENGTH_RTOL), and no bone map was set by hand (bone_map:
+    role -> bone, None: the one stored on `ob`): the plain bake keys it directly. Another
+    actor's skeleton under the same names (another capture of the same studio) is
+    retargeted, at its own proportions."""
     if ob is None or ob.type != 'ARMATURE' or (stored_map(ob) if bone_map is None else bone_map):
         return False
     bones = ob.data.bones
@@ -43,7 +48,11 @@ def uses_capture_skeleton(ob, db, bone_map=None):
         want = db.bone_names[parent] if parent >= 0 else None
         if (bone.parent.name if bone.parent else None) != want and parent >= 0:
             return False
-    return True
+    heads = np.array([bones[name].head_local for name in db.bone_names])
+    parents = np.asarray(db.parents)
+    offsets = np.linalg.norm(heads - heads[np.maximum(parents, 0)], axis=1)[parents >= 0]
+    capture = np.linalg.norm(bone_offsets(source_skeleton(db)), axis=1)[parents >= 0]
+    return bool(np.allclose(offsets, capture, rtol=SAME_LENGTH_RTOL, atol=1e-3))
 
 
 def source_skeleton(db):

@@ -338,6 +338,32 @@ def test_another_actors_bvh_skeleton_is_retargeted(addon, world):
     assert np.all(np.isfinite(values)) and "LHipJoint" not in bones    # unmapped: never keyed
 
 
+def test_another_actor_under_the_capture_bone_names_is_retargeted_at_its_own_size(addon, world):
+    """The capture's own rig with every bone 15% shorter (another actor of the same studio):
+    not keyed as the capture's skeleton (its hips would stay at the capture's height, the
+    legs stretched straight) but retargeted, walking with its hips 15% lower."""
+    db = world
+    toes = [db.bone_names[db.roles[s]] for s in ("left_toe", "right_toe")]
+    hips_m, rigs = {}, {}
+    for k in (1.0, 0.85):
+        ob = harness.make_character(f"Actor {k:g}")
+        ob.animation_data.action = None
+        bpy.context.view_layer.objects.active = ob
+        bpy.ops.object.mode_set(mode='EDIT')
+        for bone in ob.data.edit_bones:
+            bone.head, bone.tail = bone.head * k, bone.tail * k
+        bpy.ops.object.mode_set(mode='OBJECT')
+        rigs[k] = addon.bridge.retarget.uses_capture_skeleton(ob, db)
+        harness.suite_path(addon, "straight_walk", ob)
+        bpy.context.scene.motion_matching.target = ob
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        heads, tips = harness.read_back(ob, ob.animation_data.action, db.bone_names, toes)
+        hips_m[k] = float(np.median(heads[FPS:, db.roles["hips"], 2]))
+        assert abs(tips[..., 2].min()) < 0.01 and addon.core.metrics.foot_sliding(tips, FPS) <= 0.05, k
+    assert rigs == {1.0: True, 0.85: False}, rigs
+    assert hips_m[0.85] / hips_m[1.0] == pytest.approx(0.85, abs=0.02), hips_m
+
+
 def _bake_fails(match):
     before = scene_snapshot()
     with pytest.raises(RuntimeError, match=match):
