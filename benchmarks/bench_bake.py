@@ -106,7 +106,8 @@ def quality(addon, name, result, heads, tips, db):
     error = metrics.distance_to_polyline(hips[:, :2], path.points)
     progress = np.asarray(sim.path_s, dtype=np.float64)[:count]
     if len(progress) < count:  # resampled to another rate: nearest points instead
-        progress = np.array([addon.core.path.nearest_forward(path, p, 0.0, path.length) for p in hips[:, :2]])
+        import harness
+        progress = harness.progress_along(addon, path, hips[:, :2])
     moving = (np.arange(count) >= FPS) & (progress < path.length - 1.5)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)
     drawn = path.speed_at(progress)

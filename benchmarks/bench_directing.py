@@ -38,6 +38,17 @@ def straight(addon, harness, target, length_m, marks=(), name="Directed Path"):
     return ob
 
 
+def car_beside(addon, harness, target, name="Car", along_m=5.0, left_m=3.0):
+    """An Empty (the facing target) along_m ahead of the character and left_m to its left,
+    in the scene."""
+    import bpy
+    car = bpy.data.objects.new(name, None)
+    bpy.context.scene.collection.objects.link(car)
+    position, heading = harness.character_start(addon, target)
+    car.location = (*path_suite.place(np.array([[along_m, left_m]]), position, heading)[0], 0.0)
+    return car
+
+
 def operator_bake(addon, harness, db, target):
     """(hips (T, 2), heading (T,) read back at the scene rate, BakeResult); the target's action restored."""
     import bpy
@@ -151,16 +162,13 @@ def run(addon, harness, db, target, output, log=print):
         # 3. a Run segment on a walking path
         straight(addon, harness, target, 16.0, [(8.0, dict(gait='RUN'))])
         hips, _, result = operator_bake(addon, harness, db, target)
-        along = np.array([addon.core.path.nearest_forward(result.path, p, 0.0, window_m=result.path.length)
-                          for p in hips])
+        along = harness.progress_along(addon, result.path, hips)
         speed = np.linalg.norm(np.gradient(hips, axis=0), axis=1) * fps
         ratio = speed[(along > 9.5) & (along < 14.0)].mean() / speed[(along > 2.5) & (along < 7.5)].mean()
         rows.append(("Run segment speed / walk segment speed", ratio, 1.6, ">="))
         # 4. strafing past a facing target
-        car = bpy.data.objects.new("Bench Car", None)
-        scene.collection.objects.link(car)
+        car = car_beside(addon, harness, target, "Bench Car")
         position, heading = harness.character_start(addon, target)
-        car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)
         try:
             straight(addon, harness, target, 10.0, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
             hips, facing, result = operator_bake(addon, harness, db, target)
@@ -211,9 +219,8 @@ def run(addon, harness, db, target, output, log=print):
 
 def figure(data, path):
     """Top-down plot: the path, the keyed hips, the timing marks with their frames; the strafe."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import figures
+    plt = figures.plt
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     ax = axes[0]
     ax.plot(*data["path"].T, color="tab:orange", lw=3, label="path")
@@ -237,8 +244,7 @@ def figure(data, path):
         ax.set_aspect("equal")
         ax.legend(loc="best")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    figures.save(fig, path, dpi=110)
     return path.name
 
 

@@ -370,9 +370,8 @@ def plot(result, path, scale_path=None):
     """One log-log figure of cost against size: bake ms per frame against the drawn path's
     duration (bench_scale_path's result, when given) and build, cache load, search and bake
     against the database's frames."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import figures
+    plt = figures.plt
     have_path = bool(scale_path and scale_path.get("rows"))
     fig, axes = plt.subplots(1, 2 if have_path else 1, figsize=(10 if have_path else 5.5, 4), squeeze=False)
     if have_path:
@@ -396,8 +395,7 @@ def plot(result, path, scale_path=None):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    figures.save(fig, path, dpi=120)
     return path
 
 

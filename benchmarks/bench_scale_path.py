@@ -207,14 +207,12 @@ def draw_cost_against_length(ax, rows):
 
 def plot(result, path):
     """Log-log plot of ms per frame against drawn duration, one line per facing model."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import figures
+    plt = figures.plt
     fig, ax = plt.subplots(figsize=(5, 3.5))
     draw_cost_against_length(ax, result["rows"])
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    figures.save(fig, path, dpi=120)
     return path
 
 

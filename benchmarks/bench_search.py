@@ -137,6 +137,19 @@ def time_queries(indices, queries, exclude, repeats=5):
     return best, results
 
 
+def exhaustive(search, features, mask, query, exclude, cost_per_frame):
+    """The definition the search is checked against: float32 search.squared_distance + row
+    cost over every allowed frame (mask (N,), minus the exclude ranges), the lowest frame
+    among equal costs; (frame, cost) or (-1, inf). search: a core.search module."""
+    cost = search.squared_distance(features, query) + cost_per_frame
+    allowed = mask.copy()
+    for start, stop in exclude:
+        allowed[max(start, 0):max(stop, 0)] = False
+    cost[~allowed] = np.inf
+    i = int(np.argmin(cost))
+    return (i, float(cost[i])) if np.isfinite(cost[i]) else (-1, float("inf"))
+
+
 def make_index(search, features, mask, method):
     """SearchIndex of `method`; 'boxes_time' is the boxes over runs of consecutive frames
     (Holden's layout, box_order='time') for comparison with the k-d boxes."""

@@ -56,8 +56,9 @@ def _finish(ax, title=None):
         ax.set_title(title, fontsize=10)
 
 
-def _save(fig, path):
-    fig.savefig(path, dpi=DPI)
+def save(fig, path, dpi=DPI):
+    """Write figure `fig` to `path` (PNG at dpi) and close it; the path as a string."""
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return str(path)
 
@@ -122,7 +123,7 @@ def fig3(core, out_path, rejoin=None, offset_m=2.0, speed=None, blend_range_s=No
             _finish(ax, f"{tag} bake of the off-path start with the {mode.lower()} future: the queried "
                         f"futures (every 0.3 s, first 4 s) and the hips")
     fig.tight_layout()
-    return _save(fig, out_path)
+    return save(fig, out_path)
 
 
 # ---------------------------------------------------------------------------------------
@@ -185,7 +186,7 @@ def fig4(out_path, examples, pace_available=True):
     fig.suptitle("Fig. 4: future facing from the path tangent vs the pace network"
                  + ("" if pace_available else " (pace network not available: TANGENT only)"), fontsize=11)
     fig.tight_layout()
-    return _save(fig, out_path)
+    return save(fig, out_path)
 
 
 # ---------------------------------------------------------------------------------------
@@ -218,7 +219,7 @@ def suite_plot(out_path, name, d, record):
                  f"{q['path_error_max_m']:.2f} m; toe sliding {q['foot_sliding_m_s']:.3f} m/s", fontsize=9)
     ax.set_xlabel("m (character's start frame)")
     fig.tight_layout()
-    return _save(fig, out_path)
+    return save(fig, out_path)
 
 
 def suite_grid(out_path, items):
@@ -236,4 +237,4 @@ def suite_grid(out_path, items):
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9, frameon=False)
     fig.suptitle(f"Path suite from above ({mode} facing), in the character's start frame (m)", fontsize=11)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    return _save(fig, out_path)
+    return save(fig, out_path)

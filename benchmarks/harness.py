@@ -132,6 +132,12 @@ def database(addon):
     return addon.bridge.store.get(bpy.context.scene.motion_matching.database_key)
 
 
+def progress_along(addon, path, points_xy):
+    """(N,) metres along `path` (core.path.Path) of each ground point (N, 2): its nearest
+    point over the whole path."""
+    return np.array([addon.core.path.nearest_forward(path, p, 0.0, window_m=path.length) for p in points_xy])
+
+
 def character_start(addon, target):
     """(ground position (2,), heading) of `target` at the scene's Frame Start, as the bake
     reads it (a rig without the capture's skeleton by its bone map's roles)."""

@@ -302,15 +302,11 @@ def _track(frames, xy, frame_start, scene_fps):
     return tuple((float(t), float(x), float(y)) for t, (x, y) in zip(times, xy))
 
 
-def ground_track(ob, frame_start, scene_fps, scene=None, last_frame=0):
-    """((seconds from Frame Start, x, y), ...) of a moving object, once per scene frame from
-    Frame Start: one moved by its own location keys (see ground_xy_at) to its last key, one
-    moved by a parent, constraint, driver or NLA (can_move) over track_frames of `scene`
-    (default: the context's), see ground_xy_moved; it stays where it is at the last sample
-    after. () for an object that does not move after Frame Start."""
-    if _moved(ob):
-        frames = track_frames(_scene(scene), frame_start, scene_fps, last_frame)
-        return _track(frames, ground_xy_moved(ob, _scene(scene), frames), frame_start, scene_fps)
+def ground_track(ob, frame_start, scene_fps):
+    """((seconds from Frame Start, x, y), ...) of an object moved by its own location keys
+    (see ground_xy_at), once per scene frame from Frame Start to its last key (it stays
+    there after); () for one that does not move after Frame Start. (One moved by a parent,
+    constraint, driver or NLA: facing_target_ground.)"""
     curves = _simple_curves(ob)
     last = max((fc.keyframe_points[-1].co[0] for fc in curves.values() if len(fc.keyframe_points)), default=None)
     if last is None or last <= frame_start:
@@ -325,15 +321,13 @@ def _scene(scene):
     return scene if scene is not None else bpy.context.scene
 
 
-def ground_xy_at(ob, frame, curves=None, scene=None):
+def ground_xy_at(ob, frame, curves=None):
     """An object's world ground position (x, y) at scene `frame`, whatever the scene's
     current frame: an object moved by its own action's location keys (no parent, no
-    constraints, no NLA or drivers) is read from its F-curves at `frame`; one moved by a
-    parent, constraint, driver or NLA (can_move) at `frame` of `scene` (default: the
-    context's) by ground_xy_moved; any other object where it is (its world matrix)."""
+    constraints, no NLA or drivers) is read from its F-curves at `frame`; any other object
+    that nothing moves (not can_move) where it is (its world matrix). (One moved by a
+    parent, constraint, driver or NLA: facing_target_ground.)"""
     curves = _simple_curves(ob) if curves is None else curves
-    if not curves and _moved(ob):
-        return tuple(float(v) for v in ground_xy_moved(ob, _scene(scene), [frame])[0])
     if not curves:
         return tuple(float(v) for v in ob.matrix_world.translation[:2])
     return tuple((float(curves[i].evaluate(frame)) if i in curves else float(ob.location[i]))

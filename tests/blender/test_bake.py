@@ -89,7 +89,7 @@ def test_bake_follows_the_path_naturally(addon, world, name, skip_s, max_error, 
     assert error[skip:].max() <= max_error, (name, error[skip:].max())
     assert np.linalg.norm(hips[-1, :2] - path.points[-1]) <= goals.END_DISTANCE_M
     # Speed over the walk (after the first second, before the final 1.5 m).
-    progress = np.array([addon.core.path.nearest_forward(path, p, 0.0, path.length) for p in hips[:, :2]])
+    progress = harness.progress_along(addon, path, hips[:, :2])
     moving = (np.arange(len(hips)) >= FPS) & (progress < path.length - 1.5)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     drawn = path.speed_at(progress[moving]).mean()

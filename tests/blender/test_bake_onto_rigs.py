@@ -124,7 +124,7 @@ def test_a_bake_onto_a_rigify_rig_follows_the_path_on_its_deformation_bones(addo
     # Drawn speed kept in world metres although the rig's legs are longer (or, scaled, much
     # shorter) than the capture's.
     assert r.scale > 1.05 if kind != "child" else 0.5 < r.scale < 0.75, r.scale
-    progress = np.array([addon.core.path.nearest_forward(path, p, 0.0, path.length) for p in hips[:, :2]])
+    progress = harness.progress_along(addon, path, hips[:, :2])
     moving = (np.arange(len(hips)) >= FPS) & (progress < path.length - 1.5)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     drawn = path.speed_at(progress[moving]).mean()

@@ -134,8 +134,7 @@ def test_a_run_mark_runs_its_segment_of_a_walking_path(addon, world):
     ob = straight_path(addon, target, 16.0)
     add_marks(ob, [(8.0, dict(gait='RUN'))])
     hips, result = bake_read_back(addon, world)
-    along = np.array([addon.core.path.nearest_forward(result.path, p, 0.0, window_m=result.path.length)
-                      for p in hips])
+    along = harness.progress_along(addon, result.path, hips)
     speed = ground_speed(hips, FPS)
     walk = speed[(along > 2.5) & (along < 7.5)].mean()
     run = speed[(along > 9.5) & (along < 14.0)].mean()
@@ -151,8 +150,7 @@ def test_an_auto_mark_after_a_run_mark_returns_to_the_walk(addon, world):
     ob = straight_path(addon, target, 22.0)
     add_marks(ob, [(6.0, dict(gait='RUN')), (13.0, dict(gait='AUTO'))])
     hips, result = bake_read_back(addon, world)
-    along = np.array([addon.core.path.nearest_forward(result.path, p, 0.0, window_m=result.path.length)
-                      for p in hips])
+    along = harness.progress_along(addon, result.path, hips)
     speed = ground_speed(hips, FPS)
     walk = speed[(along > 1.5) & (along < 5.5)].mean()
     run = speed[(along > 8.0) & (along < 12.0)].mean()
@@ -322,10 +320,7 @@ def facing_error_deg(toward_xy, hips_xy, facing):
 def test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it(addon, world):
     target, db, _ = world
     ob = straight_path(addon, target, 10.0)
-    position, heading = harness.character_start(addon, target)
-    car = bpy.data.objects.new("Car", None)
-    bpy.context.scene.collection.objects.link(car)
-    car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)   # 3 m left of the middle
+    car = bench_directing.car_beside(addon, harness, target)          # 3 m left of the middle
     try:
         result, k, hips, facing = strafe_past(addon, world, ob, car)
         sim = result.simulation
@@ -347,18 +342,7 @@ def test_a_moving_facing_target_is_faced_where_it_is_at_each_frame(addon, world)
     target, db, _ = world
     scene = bpy.context.scene
     ob = straight_path(addon, target, 10.0)
-    position, heading = harness.character_start(addon, target)
-    start = scene.motion_matching.frame_start
-    car = bpy.data.objects.new("Escort", None)
-    scene.collection.objects.link(car)
-    ends = path_suite.place(np.array([[1.0, 3.0], [9.0, 3.0]]), position, heading)
-    span = int(round(8.0 / 1.4 * FPS))                          # along with the walk at 1.4 m/s
-    for frame, xy in ((start, ends[0]), (start + span, ends[1])):
-        car.location = (*xy, 0.0)
-        car.keyframe_insert("location", frame=frame)
-    for fc in car.animation_data.action.layers[0].strips[0].channelbag(car.animation_data.action_slot).fcurves:
-        for key in fc.keyframe_points:
-            key.interpolation = 'LINEAR'
+    car, ends, span = escort(addon, target, scene, "Escort")
     try:
         result, k, hips, facing = strafe_past(addon, world, ob, car)
         share = np.clip(k / span, 0.0, 1.0)[:, None]
@@ -533,9 +517,7 @@ def test_a_facing_target_the_clips_cannot_keep_falls_back_to_the_path_and_says_s
     target, db, (action, slot) = world
     ob = straight_path(addon, target, 10.0)
     position, heading = harness.character_start(addon, target)
-    car = bpy.data.objects.new("Car", None)
-    bpy.context.scene.collection.objects.link(car)
-    car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)
+    car = bench_directing.car_beside(addon, harness, target)
     monkeypatch.setattr(addon.core.marks, "TARGET_FACING_LIMIT_DEG", 0.5)    # no clips could keep it
     try:
         add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
@@ -553,10 +535,7 @@ def test_a_facing_target_the_clips_cannot_keep_falls_back_to_the_path_and_says_s
 def test_the_results_panel_says_where_the_facing_fell_back(addon, world, monkeypatch):
     target, db, (action, slot) = world
     ob = straight_path(addon, target, 10.0)
-    position, heading = harness.character_start(addon, target)
-    car = bpy.data.objects.new("Car", None)
-    bpy.context.scene.collection.objects.link(car)
-    car.location = (*path_suite.place(np.array([[5.0, 3.0]]), position, heading)[0], 0.0)
+    car = bench_directing.car_beside(addon, harness, target)
     monkeypatch.setattr(addon.core.marks, "TARGET_FACING_LIMIT_DEG", 0.5)
     try:
         add_marks(ob, [(1.0, dict(facing_mode='TARGET', facing_target=car))])
@@ -647,10 +626,19 @@ def test_a_bake_continues_a_walk_baked_onto_a_rigify_rig(addon, world):
 # bridge.request samples such a target per frame (scene.frame_set) from Frame Start; the
 # hold and the end pose face it where it is then.
 
-def carrier_keyed_along(scene, ends_xy, span):
+def escort(addon, target, scene, name="Carrier"):
+    """(Empty, its ends (2, 2), frames it takes): keyed to walk alongside the character 3 m
+    to its left, from 1 m to 9 m at the walk's 1.4 m/s (carrier_keyed_along)."""
+    position, heading = harness.character_start(addon, target)
+    ends = path_suite.place(np.array([[1.0, 3.0], [9.0, 3.0]]), position, heading)
+    span = int(round(8.0 / 1.4 * FPS))
+    return carrier_keyed_along(scene, ends, span, name), ends, span
+
+
+def carrier_keyed_along(scene, ends_xy, span, name="Carrier"):
     """An Empty keyed LINEAR from ends_xy[0] at Frame Start to ends_xy[1] `span` frames later."""
     start = scene.motion_matching.frame_start
-    carrier = bpy.data.objects.new("Carrier", None)
+    carrier = bpy.data.objects.new(name, None)
     scene.collection.objects.link(carrier)
     for frame, xy in ((start, ends_xy[0]), (start + span, ends_xy[1])):
         carrier.location = (*xy, 0.0)
@@ -691,10 +679,8 @@ def test_a_target_moved_by_a_parent_or_constraint_is_faced_where_it_is_at_each_f
     target, db, _ = world
     scene = bpy.context.scene
     ob = straight_path(addon, target, 10.0)
-    position, heading = harness.character_start(addon, target)
     start = scene.motion_matching.frame_start
-    ends = path_suite.place(np.array([[1.0, 3.0], [9.0, 3.0]]), position, heading)
-    carrier = carrier_keyed_along(scene, ends, int(round(8.0 / 1.4 * FPS)))     # along with the walk, 3 m left
+    carrier, _, _ = escort(addon, target, scene)
     car = carried(scene, carrier, how)
     scene.frame_set(start + 7, subframe=0.5)                 # the car is still behind at the current frame
     try:

@@ -3,24 +3,12 @@ bakes of suite paths make (query, exclusions, gait and repetition costs) gets th
 best from the index the bake uses, from the brute scan and from the k-d boxes."""
 
 import bpy  # noqa: F401  (Blender tests: the add-on fixture loads it)
-import numpy as np
 import pytest
 
 from benchmarks import harness, path_suite
+from benchmarks.bench_search import exhaustive
 
 PATHS = ("zigzag", "run_20m", "slow_then_fast")   # walks, a run and a change of gait: gait costs matter
-
-
-def exhaustive(search, features, mask, query, exclude, cost_per_frame):
-    """float32 squared_distance + row cost over every allowed frame, the lowest frame among
-    equal costs: (frame, cost) or (-1, inf)."""
-    cost = search.squared_distance(features, query) + cost_per_frame
-    allowed = mask.copy()
-    for start, stop in exclude:
-        allowed[max(start, 0):max(stop, 0)] = False
-    cost[~allowed] = np.inf
-    i = int(np.argmin(cost))
-    return (i, float(cost[i])) if np.isfinite(cost[i]) else (-1, float("inf"))
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from benchmarks.bench_search import controller_queries, motion_like_features
+from benchmarks.bench_search import controller_queries, exhaustive, motion_like_features
 from core import search
 
 
@@ -188,18 +188,6 @@ def test_box_lower_bounds_never_exceed_costs():
 
 # -- row costs (the matcher's gait and repetition costs) --------------------------------
 
-def exhaustive(features, mask, query, exclude, cost_per_frame):
-    """The definition: float32 squared_distance + row cost over every allowed frame, the
-    lowest frame among equal costs; (frame, cost) or (-1, inf)."""
-    cost = search.squared_distance(features, query) + cost_per_frame
-    allowed = mask.copy()
-    for start, stop in exclude:
-        allowed[max(start, 0):max(stop, 0)] = False
-    cost[~allowed] = np.inf
-    i = int(np.argmin(cost))
-    return (i, float(cost[i])) if np.isfinite(cost[i]) else (-1, float("inf"))
-
-
 def gait_like_cost(starts, n_frames, rng, cost=4.0, share=0.4):
     """(N,) float32: `cost` on every frame of a random `share` of the clips (another gait)."""
     clip = np.searchsorted(starts, np.arange(n_frames), side="right") - 1
@@ -230,7 +218,7 @@ def test_row_costs_give_the_exhaustive_best_for_every_method(n_frames):
     for k, (q, e, s) in enumerate(zip(queries, exclude, sources)):
         played = recently_played(s, n_frames, rng) if k % 4 else np.zeros(0, int)
         costs = [p.plus(played, 0.4) for p in prepared]
-        want = exhaustive(features, mask, q, e, costs[0].dense())
+        want = exhaustive(search, features, mask, q, e, costs[0].dense())
         for index, cost in zip(indices, costs):
             assert index.nearest(q, e, cost) == want, (index.method, k)
         if k % 10 == 0:   # a plain (N,) array: prepared on the fly, the same result
@@ -247,7 +235,7 @@ def test_arbitrary_dense_row_costs_give_the_exhaustive_best(db20k, method):
         cost = (scale * rng.random(len(features)) ** 4).astype(np.float32)
         prepared = index.row_cost(cost)
         for q, e in zip(queries, ex):
-            assert index.nearest(q, e, prepared) == exhaustive(features, mask, q, e, cost)
+            assert index.nearest(q, e, prepared) == exhaustive(search, features, mask, q, e, cost)
 
 
 def test_row_cost_parts_and_checks(db20k):
@@ -302,7 +290,7 @@ def test_the_matchers_searches_are_exhaustive_bests():
             other = self._prepared[id(cost.per_frame)]
             other = other.plus(cost.sparse_frames, cost.sparse_costs[0]) if len(cost.sparse_frames) else other
             assert got == self.other.nearest(query, exclude, other) == \
-                exhaustive(features, db.candidate, query, exclude, dense)
+                exhaustive(search, features, db.candidate, query, exclude, dense)
             self.count += 1
             self.costed += bool(dense.any())
             return got
@@ -333,7 +321,7 @@ def test_a_search_leaves_its_row_cost_as_it_was(db20k):
         played = np.concatenate([np.arange(i - 40, i + 40) % len(features), masked])
         exclude = ((i - 5, i + 5), (int(masked[0]), int(masked[0]) + 3), (-10, 3))
         cost = base.plus(played, 0.5) if k % 2 else base
-        want = exhaustive(features, mask, q, exclude, cost.dense())
+        want = exhaustive(search, features, mask, q, exclude, cost.dense())
         assert index.nearest(q, exclude, cost) == want
         np.testing.assert_array_equal(base.scan, base.pristine)
-        assert index.nearest(q, (), base) == exhaustive(features, mask, q, (), dense)
+        assert index.nearest(q, (), base) == exhaustive(search, features, mask, q, (), dense)
