@@ -13,8 +13,22 @@ def _is_armature(_self, ob):
     return ob.type == 'ARMATURE'
 
 
+def _bake_input_changed(self, context):
+    """A value a bake reads changed (a setting, a mark, the target's Bone Map): with Live on,
+    its data block is tagged, so that the depsgraph handler (operators/live.py) compares
+    the live signature on the next update, in the UI (its next redraw) as from Python
+    (view_layer.update()). A property an add-on defines tags nothing by itself."""
+    owner = self.id_data
+    scene = owner if isinstance(owner, bpy.types.Scene) else getattr(context, "scene", None)
+    settings = getattr(scene, "motion_matching", None)
+    if settings is not None and settings.live:
+        owner.update_tag()
+
+
 def _live_toggled(settings, context):
-    """Live turned on in the UI: the live session (operators/live.py) lets Esc turn it off."""
+    """Live turned on: the next update bakes (_bake_input_changed); in the UI the live
+    session (operators/live.py) lets Esc turn it off."""
+    _bake_input_changed(settings, context)
     if settings.live and not bpy.app.background and getattr(context, "window", None) is not None:
         try:
             bpy.ops.motion_matching.live_session('INVOKE_DEFAULT')
@@ -43,67 +57,78 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
     weight_hip_velocity: FloatProperty(name="Hip Velocity", default=D.FEATURE_WEIGHTS["hip_velocity"], min=0.0, soft_max=5.0)
     weight_trajectory_position: FloatProperty(name="Trajectory Position", default=D.FEATURE_WEIGHTS["trajectory_position"], min=0.0, soft_max=5.0)
     weight_trajectory_direction: FloatProperty(name="Trajectory Direction", default=D.FEATURE_WEIGHTS["trajectory_direction"], min=0.0, soft_max=5.0)
-    bone_hips: StringProperty(name="Hips", default="", description="Hips bone (empty: detect by name)")
-    bone_left_upleg: StringProperty(name="Left Upper Leg", default="", description="Empty: detect by name")
-    bone_right_upleg: StringProperty(name="Right Upper Leg", default="", description="Empty: detect by name")
-    bone_left_foot: StringProperty(name="Left Foot", default="", description="Empty: detect by name")
-    bone_right_foot: StringProperty(name="Right Foot", default="", description="Empty: detect by name")
-    bone_left_toe: StringProperty(name="Left Toe", default="", description="Empty: detect by name")
-    bone_right_toe: StringProperty(name="Right Toe", default="", description="Empty: detect by name")
+    bone_hips: StringProperty(name="Hips", default="", description="Hips bone (empty: detect by name)",
+                              update=_bake_input_changed)
+    bone_left_upleg: StringProperty(name="Left Upper Leg", default="", description="Empty: detect by name",
+                                    update=_bake_input_changed)
+    bone_right_upleg: StringProperty(name="Right Upper Leg", default="", description="Empty: detect by name",
+                                     update=_bake_input_changed)
+    bone_left_foot: StringProperty(name="Left Foot", default="", description="Empty: detect by name",
+                                   update=_bake_input_changed)
+    bone_right_foot: StringProperty(name="Right Foot", default="", description="Empty: detect by name",
+                                    update=_bake_input_changed)
+    bone_left_toe: StringProperty(name="Left Toe", default="", description="Empty: detect by name",
+                                  update=_bake_input_changed)
+    bone_right_toe: StringProperty(name="Right Toe", default="", description="Empty: detect by name",
+                                   update=_bake_input_changed)
     database_key: StringProperty(name="Database Key", default="",
-                                 description="Cache key of the last built database")
+                                 description="Cache key of the last built database", update=_bake_input_changed)
     database_status: StringProperty(name="Database Status", default="")
 
     # --- path -------------------------------------------------------------
     path: PointerProperty(
         name="Path", type=bpy.types.Object, poll=_is_path_object,
-        description="Grease Pencil or curve object the character follows")
+        description="Grease Pencil or curve object the character follows", update=_bake_input_changed)
     speed_mode: EnumProperty(
         name="Speed", default=D.SPEED_MODE,
         items=(('DRAWN', "Drawn", "Speed from how fast the stroke was drawn; a stroke without timing "
                 "(or a curve) goes at Speed, slowing before sharp corners when Facing is Pace Network"),
-               ('CONSTANT', "Constant", "The same speed along the whole path")))
+               ('CONSTANT', "Constant", "The same speed along the whole path")), update=_bake_input_changed)
     speed: FloatProperty(name="Speed", default=D.SPEED_M_S, min=0.1, max=8.0, unit='VELOCITY',
-                         description="Constant speed along the path (m/s)")
+                         description="Constant speed along the path (m/s)", update=_bake_input_changed)
     drawn_speed_scale: FloatProperty(
         name="Drawn Speed Scale", default=D.DRAWN_SPEED_SCALE, min=0.05, max=20.0,
-        description="Multiplier from drawing speed to character speed")
+        description="Multiplier from drawing speed to character speed", update=_bake_input_changed)
 
     # --- bake -------------------------------------------------------------
     target: PointerProperty(name="Target", type=bpy.types.Object, poll=_is_armature,
-                            description="Armature that receives the baked action")
+                            description="Armature that receives the baked action", update=_bake_input_changed)
     frame_start: IntProperty(name="Frame Start", default=D.FRAME_START,
-                             description="First frame of the baked action")
+                             description="First frame of the baked action", update=_bake_input_changed)
     direction_mode: EnumProperty(
         name="Facing", default=D.FACING,
         items=(('PACE', "Pace Network", "Future facing predicted by the pace network, turning no faster "
                  "than the motion capture turns; untimed strokes also take its speed before corners"),
-               ('TANGENT', "Path Tangent", "Future facing along the path tangent")))
+               ('TANGENT', "Path Tangent", "Future facing along the path tangent")), update=_bake_input_changed)
     trajectory_mode: EnumProperty(
         name="Re-join", default=D.REJOIN,
         items=(('BLEND', "Blend", "Cosine blend from the character back onto the path"),
-               ('DIRECT', "Direct", "Head straight for the nearest path point")))
+               ('DIRECT', "Direct", "Head straight for the nearest path point")), update=_bake_input_changed)
     blend_range: FloatProperty(name="Re-join Range", default=D.BLEND_RANGE_S, min=0.1, max=5.0, unit='TIME_ABSOLUTE',
-                               description="Time over which the future re-joins the path (seconds)")
+                               description="Time over which the future re-joins the path (seconds)",
+                               update=_bake_input_changed)
     search_interval: FloatProperty(name="Search Interval", default=D.SEARCH_INTERVAL_S, min=1 / 60, max=1.0,
-                                   unit='TIME_ABSOLUTE', description="Time between searches (seconds)")
+                                   unit='TIME_ABSOLUTE', description="Time between searches (seconds)",
+                                   update=_bake_input_changed)
     transition_margin: FloatProperty(
         name="Transition Margin", default=D.TRANSITION_MARGIN, min=0.0, max=0.9,
         description="A jump happens only when the best candidate's cost beats "
-        "continuing by this much (relative)")
+        "continuing by this much (relative)", update=_bake_input_changed)
     inertialize_halflife: FloatProperty(name="Transition Half-life", default=D.HALFLIFE_S, min=0.01, max=1.0,
-                                        unit='TIME_ABSOLUTE', description="Seconds")
+                                        unit='TIME_ABSOLUTE', description="Seconds", update=_bake_input_changed)
     max_correction_speed: FloatProperty(name="Max Position Correction", default=D.MAX_CORRECTION_SPEED_M_S, min=0.0, max=5.0,
-                                        unit='VELOCITY', description="Root pull toward the path (m/s)")
+                                        unit='VELOCITY', description="Root pull toward the path (m/s)",
+                                        update=_bake_input_changed)
     max_correction_turn: FloatProperty(name="Max Turn Correction", default=D.MAX_CORRECTION_TURN_DEG_S, min=0.0, max=360.0,
-                                       description="Root turn toward the desired facing (degrees/s)")
+                                       description="Root turn toward the desired facing (degrees/s)",
+                                       update=_bake_input_changed)
     use_foot_locking: BoolProperty(name="Foot Locking", default=D.USE_FOOT_LOCKING,
-                                   description="Pin planted feet with two-bone IK")
+                                   description="Pin planted feet with two-bone IK", update=_bake_input_changed)
     max_duration: FloatProperty(name="Max Length", default=D.MAX_DURATION_S, min=0.0, max=36000.0,
                                 unit='TIME_ABSOLUTE',
                                 description="Cap on the baked length (seconds). 0: automatic, from the path: "
                                 "its duration at its speeds or at the slowest walk of the database, "
-                                "whichever is longer, plus a margin")
+                                "whichever is longer, plus a margin", update=_bake_input_changed)
     show_overlay: BoolProperty(name="Show Overlay", default=False,
                                description="Draw the resampled path and baked hips trajectory")
     live: BoolProperty(name="Live", default=False,
@@ -142,14 +167,14 @@ def feature_weights(settings):
 
 
 def _bone_map_annotations():
-    fields = {role: StringProperty(name=ROLE_LABELS[role], default="",
+    fields = {role: StringProperty(name=ROLE_LABELS[role], default="", update=_bake_input_changed,
                                    description="Bone of the target for this role (empty: detect by name)")
               for role in BODY_ROLES}
     fields["use_reference_frame"] = BoolProperty(
-        name="Reference Frame", default=False,
+        name="Reference Frame", default=False, update=_bake_input_changed,
         description="Align the rigs at a frame of the target instead of its rest pose (for a rig whose rest "
         "pose is neither a T- nor an A-pose: pose it like the capture's rest at that frame)")
-    fields["reference_frame"] = IntProperty(name="Frame", default=0,
+    fields["reference_frame"] = IntProperty(name="Frame", default=0, update=_bake_input_changed,
                                             description="The target's frame used as its reference pose")
     return fields
 
@@ -163,22 +188,26 @@ class MOTION_MATCHING_Mark(bpy.types.PropertyGroup):
     """A mark along the path (core.marks.Mark), stored on the path object:
     ``path_object.motion_matching_marks`` (public interface, keep the names)."""
     distance: FloatProperty(name="Distance", default=0.0, min=0.0, unit='LENGTH',
-                            description="Where the mark sits: metres along the path from its start")
+                            description="Where the mark sits: metres along the path from its start",
+                            update=_bake_input_changed)
     frame: IntProperty(name="Frame", default=0, min=0,
-                       description="Arrive here at this frame (0: no timing)")
+                       description="Arrive here at this frame (0: no timing)", update=_bake_input_changed)
     hold: FloatProperty(name="Hold", default=0.0, min=0.0, unit='TIME_ABSOLUTE',
-                        description="Stand still here for this many seconds (0: no hold)")
+                        description="Stand still here for this many seconds (0: no hold)", update=_bake_input_changed)
     gait: StringProperty(name="Gait", default='AUTO',
-                         description="Gait from here on: AUTO, WALK, RUN, BACKWARD, SIDESTEP or a clip tag")
+                         description="Gait from here on: AUTO, WALK, RUN, BACKWARD, SIDESTEP or a clip tag",
+                         update=_bake_input_changed)
     facing_mode: EnumProperty(
         name="Facing", default='PATH',
         items=(('PATH', "Path", "Face along the path"),
                ('TARGET', "Target", "Keep facing the Facing Target object"),
-               ('DIRECTION', "Direction", "Face a fixed world direction (Facing Angle) for a hold or the end")))
+               ('DIRECTION', "Direction", "Face a fixed world direction (Facing Angle) for a hold or the end")),
+               update=_bake_input_changed)
     facing_target: PointerProperty(name="Facing Target", type=bpy.types.Object,
-                                   description="The object the character keeps facing")
+                                   description="The object the character keeps facing", update=_bake_input_changed)
     facing_angle: FloatProperty(name="Facing Angle", default=0.0, subtype='ANGLE',
-                                description="World facing direction, 0 = +X, counter-clockwise")
+                                description="World facing direction, 0 = +X, counter-clockwise",
+                                update=_bake_input_changed)
 
 
 classes = (MOTION_MATCHING_SceneSettings, MOTION_MATCHING_BoneMap, MOTION_MATCHING_Mark)

@@ -10,6 +10,7 @@ assigned is never removed (only actions marked LIVE_MARK are).
 """
 
 import time
+from dataclasses import fields
 
 import bpy
 
@@ -23,18 +24,31 @@ LIVE_KEY = "motion_matching_live_key"                # on such an action: its si
 _state = {"key": None, "busy": False, "status": "", "seconds": None}
 
 
+NOT_SCENE_INPUTS = ("scene", "cache_dir", "write_action", "record")   # BakeRequest fields no edit changes
+
+
 def signature(scene):
     """What a live bake depends on, or None when there is nothing to bake (Live off, no path
-    or target)."""
+    or target): the path's points and transform (preview.path_signature), then every field
+    of the scene's BakeRequest but NOT_SCENE_INPUTS, as (name, value) pairs (objects by
+    name). The marks' moving facing targets are read where they are now (a depsgraph
+    handler must not change the frame)."""
     s = scene.motion_matching
     if not s.live or s.path is None or s.target is None:
         return None
     try:
         path_key = preview.path_signature(s.path, s)
+        fps = scene.render.fps / scene.render.fps_base
+        bake_request = request.from_scene(scene, marks=request.marks_of(s.path, s.frame_start, fps))
     except (AttributeError, ReferenceError, RuntimeError, TypeError):
         return None
-    return (path_key, s.target.name, s.frame_start, s.direction_mode, s.trajectory_mode, s.use_foot_locking,
-            request.match_settings(s), request.bone_map(s))
+    return (path_key, *((f.name, _value_key(getattr(bake_request, f.name))) for f in fields(bake_request)
+                        if f.name not in NOT_SCENE_INPUTS))
+
+
+def _value_key(value):
+    """A request field's value as a comparable key, the same in every session: an ID by its name."""
+    return value.name if isinstance(value, bpy.types.ID) else value
 
 
 def key_digest(key):
@@ -73,8 +87,10 @@ def forget():
 
 def rebake_if_changed(scene, cache_dir=None):
     """Bake `scene` again when its signature changed since the last live bake; the
-    BakeResult, or None when nothing changed (or a bake is running). A bake error is kept
-    as the status (no report: there is no operator), and the scene stays as it was."""
+    BakeResult, or None when nothing changed (or a bake is running). A failed bake leaves
+    the scene as it was, Live not busy and the failure as the status (no report: there is
+    no operator); the next edit bakes again. A MotionMatchingError (the user's to fix) ends
+    there; any other error is a bug: it propagates, so Blender prints its traceback."""
     key = signature(scene)
     if key is None or key == _state["key"] or _state["busy"]:
         return None
@@ -83,15 +99,13 @@ def rebake_if_changed(scene, cache_dir=None):
     target = scene.motion_matching.target
     ad = target.animation_data
     last_live = ad.action if ad is not None and ad.action is not None and ad.action.get(LIVE_MARK) else None
-    try:
+    result = None
+    with _LiveBake(target, last_live):
         if last_live is not None:            # start from the user's pose, not from the last live result
             assign(target, bpy.data.actions.get(last_live.get(BEFORE_LIVE, "")))
         before = target.animation_data.action if target.animation_data else None
         result = bake.bake(request.from_scene(scene, cache_dir))
-    except MotionMatchingError as error:
-        if last_live is not None:
-            assign(target, last_live)
-        _state.update(busy=False, status=f"Live: {error}", seconds=None)
+    if result is None:                       # a MotionMatchingError: its message is the status
         return None
     result.action[LIVE_MARK] = True
     result.action[BEFORE_LIVE] = before.name if before is not None else ""
@@ -99,8 +113,33 @@ def rebake_if_changed(scene, cache_dir=None):
     if last_live is not None and last_live != result.action:
         bpy.data.actions.remove(last_live)
     seconds = time.perf_counter() - started
-    _state.update(busy=False, status=f"Live: baked '{result.action.name}' in {seconds:.2f} s", seconds=seconds)
+    _state.update(status=f"Live: baked '{result.action.name}' in {seconds:.2f} s", seconds=seconds)
     return result
+
+
+class _LiveBake:
+    """Around one live bake (a with block, not an except: nothing is swallowed but the
+    user's errors): Live is never left busy; on a failure the target gets its last live
+    result back and the status says what failed. Only a MotionMatchingError stops there."""
+
+    def __init__(self, target, last_live):
+        self.target, self.last_live = target, last_live
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, _traceback):
+        _state["busy"] = False
+        if error is None:
+            return False
+        if self.last_live is not None:
+            assign(self.target, self.last_live)
+        if isinstance(error, MotionMatchingError):
+            _state.update(status=f"Live: {error}", seconds=None)
+            return True
+        _state.update(status=f"Live: the bake failed ({kind.__name__}: {error}), a bug: the system console "
+                      "has its traceback. The next edit bakes again", seconds=None)
+        return False
 
 
 def assign(ob, action):

@@ -1,15 +1,20 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Live re-bake (scene.motion_matching.live): a depsgraph handler bakes the scene again
-when the stroke, the marks or the settings change (bridge.live); no busy loop. In the UI
-the bake waits until the changes have stopped for SETTLE_S (a stroke being drawn changes
-the drawing at every step: the bake comes after the pen lifts), through a one-shot timer;
-headless it bakes at once. Turning Live off, or Esc, stops it: turning Live on in the UI
-starts a modal live session (MOTION_MATCHING_OT_live_session, a window handler that lets
-every event through and only waits for Esc, which turns Live off; it ends by itself when
-Live is turned off). A file opened with Live on goes on live: its result there counts as
-the last live bake (no bake at load; a stale one is baked again), and in the UI its session starts again (Blender
-ends every modal handler when it loads a file). Handlers, timers and session go on
-unregister."""
+when anything the bake reads changed (bridge.live.signature: the stroke, the marks, the
+settings, the target's Bone Map); no busy loop. Every setting, mark and Bone Map value a
+bake reads tags its data block when it changes (properties._bake_input_changed: a property
+an add-on defines tags nothing by itself), so the handler runs on the next update, in the
+UI as from Python (view_layer.update()). In the UI the bake waits until the changes have
+stopped for SETTLE_S (a stroke being drawn changes the drawing at every step: the bake
+comes after the pen lifts), through a one-shot timer; headless it bakes at once. Turning
+Live off, or Esc, stops it: turning Live on in the UI starts a modal live session
+(MOTION_MATCHING_OT_live_session, a window handler that lets every event through, waits
+for Esc, which turns Live off, and every WATCH_S compares the signature, for the changes
+no property update reports: a mark removed or reordered; it ends by itself when Live is
+turned off). A file opened with Live on goes on live: its result there counts as the last
+live bake (no bake at load; a stale one is baked again), and in the UI its session starts
+again (Blender ends every modal handler when it loads a file). Handlers, timers and session
+go on unregister."""
 
 import time
 
@@ -40,6 +45,11 @@ def _settled():
 
 @persistent
 def on_depsgraph_update(scene, _depsgraph):
+    check(scene)
+
+
+def check(scene):
+    """Schedule a live bake of `scene` when Live is on and its signature changed since the last."""
     settings = getattr(scene, "motion_matching", None)
     if settings is None or not settings.live or live.signature(scene) == live.last_signature():
         return
@@ -64,7 +74,7 @@ def stop(scene):
         scene.motion_matching.live = False
 
 
-_session = {"running": False}
+_session = {"running": False, "timer": None}
 
 
 def start_session():
@@ -84,7 +94,7 @@ def on_load_pre(_filepath):
     """Before a file loads: its modal handlers end with the old window state."""
     if bpy.app.timers.is_registered(_settled):
         bpy.app.timers.unregister(_settled)
-    _session["running"] = False
+    _end_session(bpy.context.window_manager)
     live.forget()
 
 
@@ -100,6 +110,9 @@ def on_load_post(_filepath):
         bpy.app.timers.register(start_session, first_interval=0.1)
 
 
+WATCH_S = 0.5                   # the live session compares the signature this often (UI)
+
+
 class MOTION_MATCHING_OT_live_session(bpy.types.Operator):
     """While Live is on: Esc turns it off (every other event goes on as usual)"""
     bl_idname = "motion_matching.live_session"
@@ -110,20 +123,33 @@ class MOTION_MATCHING_OT_live_session(bpy.types.Operator):
         if context.window is None or _session["running"] or not context.scene.motion_matching.live:
             return {'CANCELLED'}
         context.window_manager.modal_handler_add(self)
+        # A change no property update reports (a mark removed or reordered, a collection
+        # edited from Python) is caught by comparing the signature on a window timer.
+        _session["timer"] = context.window_manager.event_timer_add(WATCH_S, window=context.window)
         _session["running"] = True
         return {'RUNNING_MODAL'}
 
     def modal(self, context, event):
         scene = context.scene
         if scene is None or not scene.motion_matching.live:
-            _session["running"] = False
+            _end_session(getattr(context, "window_manager", None))
             return {'CANCELLED', 'PASS_THROUGH'}          # Live was turned off: the event is not ours
         if event.type == 'ESC' and getattr(event, "value", 'PRESS') == 'PRESS':
             stop(scene)
-            _session["running"] = False
+            _end_session(getattr(context, "window_manager", None))
             self.report({'INFO'}, "Live off (Esc)")
             return {'CANCELLED'}
+        if event.type == 'TIMER':
+            check(scene)
         return {'PASS_THROUGH'}
+
+
+def _end_session(window_manager):
+    """The live session is over (or its file is): its timer goes."""
+    _session["running"] = False
+    timer, _session["timer"] = _session["timer"], None
+    if timer is not None and window_manager is not None:
+        window_manager.event_timer_remove(timer)
 
 
 HANDLERS = (("depsgraph_update_post", on_depsgraph_update), ("load_pre", on_load_pre),
@@ -145,5 +171,5 @@ def unregister():
         if bpy.app.timers.is_registered(timer):
             bpy.app.timers.unregister(timer)
     bpy.utils.unregister_class(MOTION_MATCHING_OT_live_session)   # Blender drops its running handler with it
-    _session["running"] = False
+    _end_session(bpy.context.window_manager)
     live.forget()
