@@ -2,9 +2,9 @@
 as a table (target, measured, limit), and a top-down figure of a directed path with its marks.
 
 Every bake goes through the bake operator on the sample scene (straight paths in front of
-the character, Constant speed); the timing figures are the matched root's and the keyed
-hips' (after foot locking's body move, their own row), the others are read back from
-Blender.
+the character, Constant speed; the drawn pauses at Drawn speed); the timing figures are
+the matched root's and the keyed hips' (after foot locking's body move, their own row), the
+others are read back from Blender.
 
     python benchmarks/bench_directing.py [--output out/bench]      # this section alone
 """
@@ -125,6 +125,64 @@ def continuation(addon, harness, db, target, frame_start=40, scale=1.0):
         bpy.data.objects.remove(walker)
 
 
+STILL_M_S = 0.3                  # standing: the hips slower than this
+DRAWN_PAUSES_S = (1.0, 2.0, 4.0)
+PAUSE_JOIN_S = 1.0               # the joins into and out of a stand: this much either side of it
+
+
+def longest_stand(hips_xy, fps):
+    """(seconds, first frame, last frame) of the longest run of frames with the hips
+    (T, 2) slower than STILL_M_S."""
+    still = np.linalg.norm(np.gradient(hips_xy, axis=0), axis=1) * fps < STILL_M_S
+    edges = np.diff(np.r_[0, still.astype(np.int8), 0])
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    if not len(starts):
+        return 0.0, 0, 0
+    k = int(np.argmax(stops - starts))
+    return (stops[k] - starts[k]) / fps, int(starts[k]), int(stops[k] - 1)
+
+
+def pause_stand(addon, harness, db, target, pause_s):
+    """(seconds standing, largest joint acceleration relative to the hips within
+    PAUSE_JOIN_S of the stand, m/s^2) of an operator bake of a walk drawn with a pause of
+    pause_s seconds in its stroke (path_suite.paused; Drawn speed), read back."""
+    import bpy
+    settings = bpy.context.scene.motion_matching
+    saved = settings.speed_mode
+    settings.speed_mode = 'DRAWN'
+    try:
+        position, heading = harness.character_start(addon, target)
+        points, times = path_suite.paused(pause_s)
+        harness.make_path(addon, path_suite.place(points, position, heading), times, "Paused Path")
+        ad = target.animation_data
+        action, slot = ad.action, ad.action_slot
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        baked = ad.action
+        heads, _ = harness.read_back(target, baked, db.bone_names, [])
+        ad.action, ad.action_slot = action, slot
+    finally:
+        settings.speed_mode = saved
+    fps = bpy.context.scene.render.fps / bpy.context.scene.render.fps_base
+    hips = db.roles["hips"]
+    stood_s, first, last = longest_stand(heads[:, hips, :2], fps)
+    join = heads[max(first - int(PAUSE_JOIN_S * fps), 0):last + int(PAUSE_JOIN_S * fps)]
+    return stood_s, addon.core.metrics.max_joint_acceleration(join, hips, fps)
+
+
+def drawn_pause_rows(addon, harness, db, target):
+    """Rows (target, measured, limit, op): per drawn pause (DRAWN_PAUSES_S) the seconds it
+    stands (at least half the pause), and the worst join's acceleration."""
+    rows, joins = [], []
+    for pause_s in DRAWN_PAUSES_S:
+        stood_s, join = pause_stand(addon, harness, db, target, pause_s)
+        rows.append((f"Drawn pauses: a {pause_s:g} s pause in the stroke, seconds standing", stood_s,
+                     0.5 * pause_s, ">="))
+        joins.append(join)
+    rows.append(("Drawn pauses: max joint acceleration into and out of the stands (m/s^2, relative to the hips)",
+                 max(joins), goals.MAX_JOINT_ACCELERATION_M_S2, "<="))
+    return rows
+
+
 def run(addon, harness, db, target, output, log=print):
     """{'rows': [(target, measured, limit, met)], 'figure': file name} of this run."""
     import bpy
@@ -153,12 +211,7 @@ def run(addon, harness, db, target, output, log=print):
         # 2. a 2 s hold
         straight(addon, harness, target, 10.0, [(5.0, dict(hold=2.0))])
         hips, _, result = operator_bake(addon, harness, db, target)
-        still = np.linalg.norm(np.gradient(hips, axis=0), axis=1) * fps < 0.3
-        longest = run_length = 0
-        for s in still:
-            run_length = run_length + 1 if s else 0
-            longest = max(longest, run_length)
-        rows.append(("2 s hold: seconds under 0.3 m/s", longest / fps, 1.5, ">="))
+        rows.append(("2 s hold: seconds under 0.3 m/s", longest_stand(hips, fps)[0], 1.5, ">="))
         # 3. a Run segment on a walking path
         straight(addon, harness, target, 16.0, [(8.0, dict(gait='RUN'))])
         hips, _, result = operator_bake(addon, harness, db, target)
@@ -209,6 +262,8 @@ def run(addon, harness, db, target, output, log=print):
         join, own, _ = continuation(addon, harness, db, target)
         rows.append(("Continuing a walk: max joint acceleration across the join (m/s^2, relative to "
                      "the hips; limit: the walk's own)", join, round(own, 1), "<="))
+        # 7. pauses drawn into a timed stroke (Drawn speed)
+        rows += drawn_pause_rows(addon, harness, db, target)
     finally:
         settings.speed_mode, settings.frame_start, settings.use_foot_locking = saved
     out = dict(rows=[(t, float(m), float(limit), op, bool(m <= limit if op == "<=" else m >= limit))

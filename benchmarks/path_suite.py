@@ -85,6 +85,19 @@ def slow_then_fast(length_m=16.0, slow=1.0, fast=2.6):
     return p, _timed(p, speed)
 
 
+def paused(pause_s=2.0, before_m=5.0, after_m=5.0, speed=1.4, still_points=20):
+    """A straight walk drawn at `speed` whose pen stands still for pause_s seconds after
+    before_m metres (still_points points at that place, timed through the pause), then
+    draws on for after_m metres."""
+    before = _polyline([[0, 0], [before_m, 0]])
+    after = _polyline([[before_m, 0], [before_m + after_m, 0]])[1:]
+    t_before = _timed(before, speed)
+    t_still = t_before[-1] + np.linspace(0.0, pause_s, still_points + 1)[1:]
+    t_after = t_still[-1] + _timed(np.r_[before[-1:], after], speed)[1:]
+    points = np.r_[before, np.repeat(before[-1:], still_points, axis=0), after]
+    return points, np.r_[t_before, t_still, t_after]
+
+
 SUITE = {
     "straight_walk": lambda: straight(12.0, 1.4),
     "circle_r4": lambda: circle(4.0, 1.0, 1.4),

@@ -8,9 +8,10 @@ them (`check`) and re-times the path so that it meets them (`scheduled_path`):
   marks is one even cruise speed, found so that the travel time (with the accelerations
   out of stops and the decelerations into them, and the holds in between) equals the
   marked time; a cruise speed outside the speeds the clips cover is refused;
-- a hold stands still at its mark for hold_s seconds: the path's travel time jumps by
-  hold_s at the mark (the speed there drops to the walking-pace floor of a stop), and the
-  speed tapers into and out of the stop at ACCEL_M_S2;
+- a hold stands still at its mark for hold_s seconds (a pause in the drawing, core.path's
+  Path.pauses, is one too): the path's travel time jumps by hold_s at the mark (the
+  speed there drops to the walking-pace floor of a stop), and the speed tapers into and
+  out of the stop at ACCEL_M_S2;
 - a gait mark from its distance on asks for that gait's typical speed (where no timing
   mark decides the speed), up to the next mark: every mark sets the gait from its
   distance on, and a mark with 'AUTO' returns the search and the speed to automatic (the
@@ -29,15 +30,15 @@ from typing import Optional
 import numpy as np
 
 from .errors import MotionMatchingError
-from .path import Path, cumulative_travel_time
+from .path import ARRIVAL_DECEL_M_S2, Path, cumulative_travel_time, hold_samples, nearest_sample, stop_taper, \
+    with_holds
 
 GAITS = ('AUTO', 'WALK', 'RUN', 'BACKWARD', 'SIDESTEP')
 FACING_MODES = ('PATH', 'TARGET', 'DIRECTION')
 
 # --- schedule tunables ------------------------------------------------------------------
-ACCEL_M_S2 = 1.5               # speed-up out of a stop and slow-down into one (core.path's arrival)
-STOP_SPEED_M_S = 0.05          # the schedule's speed at a stop (the arrival taper's floor)
-START_SPEED_M_S = 0.6          # the schedule's speed leaving a stop (the first step's)
+ACCEL_M_S2 = ARRIVAL_DECEL_M_S2   # speed-up out of a stop and slow-down into one (core.path's arrival; its
+                                  # STOP_SPEED_M_S and START_SPEED_M_S: a stop's speed and the first step's)
 CRUISE_SEARCH_M_S = (0.01, 50.0)   # bracket of the cruise-speed bisection
 CRUISE_ITERATIONS = 60
 
@@ -139,26 +140,6 @@ def check(marks, path_length_m, frame_start, scene_fps, character_name=None, tag
 
 # --- the schedule ---------------------------------------------------------------------
 
-def nearest_sample(path, distance_m):
-    """Index of the path sample nearest to arc length distance_m."""
-    return int(np.clip(np.round(distance_m / max(path.arclength[1] - path.arclength[0], 1e-9)),
-                       0, len(path.arclength) - 1))
-
-
-def stop_taper(arclength, stops_m, accel_m_s2=ACCEL_M_S2, floor_m_s=STOP_SPEED_M_S, start_m_s=START_SPEED_M_S):
-    """(N,) the fastest speed from which the character can stop at the next stop ahead,
-    sqrt(2 a d) + floor, and can have reached since the last stop behind, sqrt(v0^2 + 2 a d)
-    (it starts at v0 = start_m_s: a start from standing takes no longer than its first
-    step). stops_m: arc lengths (metres) of the start, the holds and the end."""
-    stops = np.sort(np.asarray(stops_m, dtype=np.float64))
-    s = np.asarray(arclength, dtype=np.float64)
-    ahead = stops[np.minimum(np.searchsorted(stops, s, side='right'), len(stops) - 1)]
-    behind = stops[np.maximum(np.searchsorted(stops, s, side='right') - 1, 0)]
-    stopping = np.sqrt(2.0 * accel_m_s2 * np.maximum(ahead - s, 0.0)) + floor_m_s
-    starting = np.sqrt(start_m_s ** 2 + 2.0 * accel_m_s2 * np.maximum(s - behind, 0.0))
-    return np.minimum(stopping, starting)
-
-
 def gait_speeds_along(path, marks, gait_speed_m_s):
     """(N,) the path's speed with each gait segment's (gait_segments) typical speed
     (gait_speed_m_s: gait -> m/s); 'AUTO' stretches and a gait without a typical speed
@@ -202,11 +183,12 @@ def scheduled_path(path, marks, frame_start, scene_fps, speed_range_m_s, gait_sp
     holds before a timing mark leave no time to walk."""
     marks = along_path(marks)
     s = path.arclength
-    holds = [m for m in marks if m.hold_s > 0.0]
-    stops = [0.0, path.length] + [m.distance_m for m in holds]
-    taper = stop_taper(s, stops)
+    # the holds: the marks' and the drawing's pauses (core.path), stops of the schedule alike
+    holds = [(m.distance_m, m.hold_s) for m in marks if m.hold_s > 0.0] + list(path.pauses)
+    stops = [0.0, path.length] + [distance for distance, _ in holds]
+    taper = stop_taper(s, stops, ACCEL_M_S2)
     speed = np.minimum(gait_speeds_along(path, marks, gait_speed_m_s), taper)
-    hold_index = {nearest_sample(path, m.distance_m): m.hold_s for m in holds}
+    hold_index = hold_samples(path, holds)
     lo_m_s, hi_m_s = speed_range_m_s
     start_i, start_t = 0, 0.0
     for m in (m for m in marks if m.timed):
@@ -230,22 +212,8 @@ def scheduled_path(path, marks, frame_start, scene_fps, speed_range_m_s, gait_sp
         speed[piece] = np.minimum(cruise, taper[piece])
         start_i, start_t = end_i, mark_time_s(m, frame_start, scene_fps)
     speed = with_holds(s, speed, hold_index)
-    return Path(points=path.points, arclength=s, speed=speed, timed=path.timed, length=path.length)
-
-
-def with_holds(arclength, speed, hold_index):
-    """speed (N,) with the sample after each hold's sample slowed so that the travel time
-    grows by exactly the hold there (the time is spent at the mark; the arrival time at the
-    mark itself is unchanged). hold_index: sample index -> seconds."""
-    speed = speed.copy()
-    ds = float(arclength[1] - arclength[0]) if len(arclength) > 1 else 0.0
-    for i, hold_s in hold_index.items():
-        j = min(i + 1, len(speed) - 1)
-        if j == i or ds <= 0.0:
-            continue
-        # the two trapezoid intervals around sample j carry ds/v_j between them
-        speed[j] = 1.0 / (hold_s / ds + 1.0 / speed[j])
-    return speed
+    return Path(points=path.points, arclength=s, speed=speed, timed=path.timed, length=path.length,
+                pauses=path.pauses)
 
 
 def arrival_errors(path_s, fps, marks, frame_start, scene_fps, positions_xy=None, path=None):

@@ -83,7 +83,8 @@ class MatchSettings:
                                           # delayed jumps made pops
     # follow_clock: the future (and the speed the gait cost reads) starts where the path's
     # own timing is at the current time, not where the character is (timing marks and
-    # holds, core.marks): a late character catches up and a hold ends on time.
+    # holds, core.marks): a late character catches up and a hold ends on time. A path with
+    # pauses in its drawing (core.path Path.pauses, holds too) is always followed so.
     follow_clock: bool = False
     # end_facing_rad: the world facing the end pose turns to (the last mark's), None: the
     # heading it arrives with.
@@ -256,14 +257,15 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     s = nearest_forward(path, position, 0.0, max(settings.progress_window_m, 3.0))
 
     queries, futures = [], []
+    follow_clock = settings.follow_clock or bool(path.pauses)
 
     def demand_s():
         """Arc length the path asks for now: the clock's (the frame about to play) or the character's."""
-        return float(path.arclength_after(0.0, len(rows) * dt)) if settings.follow_clock else s
+        return float(path.arclength_after(0.0, len(rows) * dt)) if follow_clock else s
 
     def make_future():
         future = future_trajectory(path, demand_s(), position, times, settings.trajectory_mode,
-                                   settings.blend_range_s, on_clock=settings.follow_clock)
+                                   settings.blend_range_s, on_clock=follow_clock)
         tangents = future.directions
         future.directions = facing.directions(future, position, heading)
         if record:
@@ -336,7 +338,7 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         tangent = path.tangent_at(s)
         offset = path.position_at(s) - position
         lateral = offset - np.dot(offset, tangent) * tangent
-        if settings.follow_clock:            # on a schedule: also along the path, toward where it is now
+        if follow_clock:                     # on a schedule: also along the path, toward where it is now
             lateral = lateral + np.dot(path.position_at(demand_s()) - position, tangent) * tangent
         boost = next((f for lo, hi, f in settings.correction_segments if lo <= s < hi), 1.0)
         pull = lateral * (settings.correction_rate_per_s * boost)

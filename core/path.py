@@ -5,7 +5,9 @@ lives on the ground plane z = 0, metres). The polyline is cleaned of hand jitter
 small Gaussian in arc length (corners survive to about a centimetre), resampled at a
 uniform spacing, and given a desired speed at every sample: either how fast the user
 drew (the paper's third condition: close points = slow mouse = slow character) or a
-constant.
+constant. Where the pen stood still while drawing (a pause), the path's clock stands: the
+pause is a hold of that many seconds at its point (`pauses`), tapered into and out of as a
+stop, and the bake follows the path by its clock there as at a hold mark (core.marks).
 """
 
 from dataclasses import dataclass, field
@@ -19,6 +21,11 @@ from .sampling import gaussian_smooth
 
 MIN_LENGTH_M = 0.5             # shorter paths cannot hold a single step cycle
 ARRIVAL_DECEL_M_S2 = 1.5   # comfortable deceleration when arriving at the end (m/s^2)
+STOP_SPEED_M_S = 0.05          # the desired speed at a stop (the arrival taper's floor)
+START_SPEED_M_S = 0.6          # the desired speed leaving a stop (the first step's)
+PAUSE_SPEED_FRACTION = 0.2     # the pen slower than this fraction of the stroke's median drawing speed is still
+PAUSE_MIN_S = 0.3              # a stillness at least this long is a pause (the clock stands there)
+PAUSE_END_M = 0.1              # a pause this close to an end is before the walk or after it: not a hold
 MIN_STEP_M = 0.005             # points closer than this are mouse jitter, not shape
 SMOOTH_SIGMA_M = 0.02          # Gaussian in arc length: removes jitter, keeps corners
 SMOOTH_SPACING_M = 0.005       # fine grid the smoothing runs on
@@ -41,12 +48,15 @@ class Path:
     speed     (N,)   desired speed, m/s
     timed     True when `speed` came from the drawing time
     length    total arc length, metres
+    pauses    ((arc length m, seconds), ...) where the drawing paused: the path's clock
+              stands there that long (a hold; `with_arrival` puts it into `speed`)
     """
     points: np.ndarray
     arclength: np.ndarray
     speed: np.ndarray
     timed: bool
     length: float
+    pauses: tuple = ()
     tangents: np.ndarray = field(init=False, repr=False)      # (N, 2) unit
     travel_time: np.ndarray = field(init=False, repr=False)   # (N,) seconds from the start
 
@@ -112,26 +122,111 @@ def path_from_points(points_world, times_s=None, speed_mode=defaults.SPEED_MODE,
     points_out = resample(fine, s_fine, arclength)
 
     timed = speed_mode == 'DRAWN' and times is not None and times[-1] > times[0]
+    pauses = ()
     if timed:
+        # The pauses leave the drawing speed (their time is a hold, not a slow stretch).
+        raw_pauses, times = drawn_pauses(s_raw, times)
         # smoothing shortens the jittery raw polyline a little: map back sample by sample
         s_drawn = np.interp(arclength, s_fine, s_raw_fine)
         drawn_time = np.interp(s_drawn, s_raw, _fill_untimed(s_raw, times))
         speed = drawn_speed(arclength, drawn_time, SPEED_WINDOW_M)
         speed = np.clip(speed * drawn_speed_scale, *speed_limits)
+        # at the nearest sample: the stop's taper and the hold (with_holds) are on samples
+        at = [arclength[np.argmin(np.abs(arclength - np.interp(s, s_raw_fine, s_fine)))] for s, _ in raw_pauses]
+        pauses = tuple((float(s), seconds) for s, (_, seconds) in zip(at, raw_pauses)
+                       if PAUSE_END_M <= s <= length - PAUSE_END_M)
     else:
         speed = np.full(len(arclength), float(constant_speed))
     return Path(points=points_out, arclength=arclength, speed=speed, timed=bool(timed),
-                length=length)
+                length=length, pauses=pauses)
+
+
+def drawn_pauses(arclength, times, fraction=PAUSE_SPEED_FRACTION, min_pause_s=PAUSE_MIN_S):
+    """(pauses ((arc length m, seconds), ...), times (N,) without them) of a stroke drawn
+    through points at `arclength` (N,) metres at `times` (N,) seconds: a pause is a run of
+    segments drawn slower than `fraction` of the stroke's median drawing speed lasting at
+    least min_pause_s, placed at the run's middle; it lasts its time less the time its
+    length takes at the median speed. Its segments are left untimed in the returned
+    times (repeated: _fill_untimed gives them the drawing pace)."""
+    ds, dt = np.diff(arclength), np.diff(times)
+    timed = dt > 1e-6
+    if not np.any(timed):
+        return (), times
+    speed = ds / np.maximum(dt, 1e-9)
+    typical = float(np.median(speed[timed]))
+    still = timed & (speed < fraction * typical)
+    pauses = []
+    edges = np.diff(np.r_[0, still.astype(np.int8), 0])
+    for i, j in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        seconds = float(dt[i:j].sum() - ds[i:j].sum() / max(typical, 1e-9))
+        if seconds >= min_pause_s:
+            pauses.append((0.5 * float(arclength[i] + arclength[j]), seconds))
+            dt[i:j] = 0.0
+    if not pauses:
+        return (), times
+    return tuple(pauses), np.r_[times[0], times[0] + np.cumsum(dt)]
 
 
 def with_arrival(path, decel_m_s2=ARRIVAL_DECEL_M_S2):
     """A copy of `path` whose speed tapers to rest at the end, v <= sqrt(2 a (L - s)):
     the future the matcher asks for slows down in time to stop, as a person would,
-    instead of arriving at full speed and overshooting."""
+    instead of arriving at full speed and overshooting. A path with pauses (drawn) also
+    stops at each: it starts from rest, tapers into and out of every pause (stop_taper)
+    and its clock stands there for the pause (with_holds)."""
     remaining = np.maximum(path.length - path.arclength, 0.0)
-    speed = np.minimum(path.speed, np.sqrt(2.0 * decel_m_s2 * remaining) + 0.05)
+    speed = np.minimum(path.speed, np.sqrt(2.0 * decel_m_s2 * remaining) + STOP_SPEED_M_S)
+    if path.pauses:
+        stops = [0.0, path.length] + [s for s, _ in path.pauses]
+        speed = with_holds(path.arclength, np.minimum(speed, stop_taper(path.arclength, stops, decel_m_s2)),
+                           hold_samples(path, path.pauses))
     return Path(points=path.points, arclength=path.arclength, speed=speed, timed=path.timed,
-                length=path.length)
+                length=path.length, pauses=path.pauses)
+
+
+def nearest_sample(path, distance_m):
+    """Index of the path sample nearest to arc length distance_m."""
+    return int(np.clip(np.round(distance_m / max(path.arclength[1] - path.arclength[0], 1e-9)),
+                       0, len(path.arclength) - 1))
+
+
+def hold_samples(path, holds):
+    """{sample index: seconds} of holds ((arc length m, seconds), ...) on `path`, the
+    seconds of holds at one sample added."""
+    out = {}
+    for distance_m, seconds in holds:
+        i = nearest_sample(path, distance_m)
+        out[i] = out.get(i, 0.0) + float(seconds)
+    return out
+
+
+def stop_taper(arclength, stops_m, accel_m_s2=ARRIVAL_DECEL_M_S2, floor_m_s=STOP_SPEED_M_S,
+               start_m_s=START_SPEED_M_S):
+    """(N,) the fastest speed from which the character can stop at the next stop ahead,
+    sqrt(2 a d) + floor, and can have reached since the last stop behind, sqrt(v0^2 + 2 a d)
+    (it starts at v0 = start_m_s: a start from standing takes no longer than its first
+    step). stops_m: arc lengths (metres) of the start, the holds and the end."""
+    stops = np.sort(np.asarray(stops_m, dtype=np.float64))
+    s = np.asarray(arclength, dtype=np.float64)
+    ahead = stops[np.minimum(np.searchsorted(stops, s, side='right'), len(stops) - 1)]
+    behind = stops[np.maximum(np.searchsorted(stops, s, side='right') - 1, 0)]
+    stopping = np.sqrt(2.0 * accel_m_s2 * np.maximum(ahead - s, 0.0)) + floor_m_s
+    starting = np.sqrt(start_m_s ** 2 + 2.0 * accel_m_s2 * np.maximum(s - behind, 0.0))
+    return np.minimum(stopping, starting)
+
+
+def with_holds(arclength, speed, hold_index):
+    """speed (N,) with the sample after each hold's sample slowed so that the travel time
+    grows by exactly the hold there (the time is spent at the mark; the arrival time at the
+    mark itself is unchanged). hold_index: sample index -> seconds."""
+    speed = speed.copy()
+    ds = float(arclength[1] - arclength[0]) if len(arclength) > 1 else 0.0
+    for i, hold_s in hold_index.items():
+        j = min(i + 1, len(speed) - 1)
+        if j == i or ds <= 0.0:
+            continue
+        # the two trapezoid intervals around sample j carry ds/v_j between them
+        speed[j] = 1.0 / (hold_s / ds + 1.0 / speed[j])
+    return speed
 
 
 def cruise_speed_range(path, decel_m_s2=ARRIVAL_DECEL_M_S2):

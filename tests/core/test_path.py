@@ -104,6 +104,35 @@ def test_slow_then_fast_stroke_gives_slow_then_fast_profile():
     assert p.time_at(4.0) == pytest.approx(times[-1], rel=0.02)
 
 
+def test_a_pause_in_the_drawing_is_a_hold_where_the_clock_stands():
+    """The pen stands still 2 s at 2 m of a 4 m stroke drawn at 1 m/s: a pause of 2 s
+    there, the drawing speed elsewhere unchanged, and with the arrival the path stops at
+    the pause and its clock stands there for the 2 s."""
+    s, xy = line_xy(4.0)
+    times = np.where(s < 2.0 - 1e-9, s, s + 2.0)           # the point at 2 m is held for 2 s
+    still = np.repeat(xy[s == 2.0], 10, axis=0)              # the pen's points while it stands
+    i = int(np.flatnonzero(s == 2.0)[0])
+    xy = np.r_[xy[:i + 1], still, xy[i + 1:]]
+    times = np.r_[times[:i + 1], s[i] + np.linspace(0.0, 2.0, 11)[1:], times[i + 1:]]
+    p = path.path_from_points(on_ground(xy), times)
+    assert len(p.pauses) == 1
+    at_m, seconds = p.pauses[0]
+    assert at_m == pytest.approx(2.0, abs=0.05) and seconds == pytest.approx(2.0, abs=0.05)
+    assert np.allclose(p.speed, 1.0, rtol=0.03)               # no slow stretch around it
+    arriving = path.with_arrival(p)
+    assert arriving.pauses == p.pauses
+    stand_s = arriving.time_at(at_m + 0.15) - arriving.time_at(at_m - 0.15)
+    assert 2.0 <= stand_s <= 2.0 + 0.3 / path.STOP_SPEED_M_S
+    assert arriving.speed_at(np.linspace(at_m - 0.1, at_m + 0.1, 41)).min() < 0.1    # it stops there
+    assert arriving.time_at(4.0) > p.time_at(4.0) + 2.0
+
+
+def test_a_slow_stroke_has_no_pauses():
+    s, xy = line_xy(4.0)
+    for pace_s_per_m in (1.0 / 0.05, 1.0, 1.0 / 3.0):
+        assert path.path_from_points(on_ground(xy), s * pace_s_per_m).pauses == ()
+
+
 def test_no_timing_falls_back_to_constant():
     _, xy = line_xy(3.0)
     for times in (None, np.zeros(len(xy)), np.full(len(xy), 7.0)):

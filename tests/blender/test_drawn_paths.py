@@ -1,0 +1,69 @@
+"""Paths drawn the way animators draw them (issue 24), baked through the operator on the
+bundled ACCAD database and read back from Blender (frame_set) at 30 fps: a pause held in
+the stroke, running curves, a timing mark at the path's end, gait and facing marks."""
+
+import bpy
+import numpy as np
+import pytest
+
+from benchmarks import bench_directing, goals, harness, path_suite
+
+FPS = 30
+PAUSE_S = 2.0
+PAUSE_STANDS_S = (1.0, PAUSE_S + 1.0)   # a drawn 2 s pause stands at least 1 s, and not much past it
+
+
+@pytest.fixture(scope="module")
+def world(addon):
+    db = harness.sample_scene(addon, FPS)
+    target = harness.make_character()
+    ad = target.animation_data
+    settings = bpy.context.scene.motion_matching
+    settings.speed_mode, settings.frame_start = 'DRAWN', 1
+    return target, db, (ad.action, ad.action_slot)
+
+
+@pytest.fixture(params=["TANGENT", "PACE"])
+def facing(request, world):
+    settings = bpy.context.scene.motion_matching
+    settings.direction_mode = request.param
+    yield request.param
+    settings.direction_mode = 'TANGENT'
+
+
+def bake_read_back(addon, world):
+    """(world heads (T, B, 3) read back at the scene rate, the BakeResult); the target's
+    standing clip put back."""
+    target, db, (action, slot) = world
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    baked = target.animation_data.action
+    result = addon.bridge.bake.result_for(baked.name)
+    heads, _ = harness.read_back(target, baked, db.bone_names, [])
+    ad = target.animation_data
+    ad.action, ad.action_slot = action, slot
+    return heads, result
+
+
+def drawn(addon, world, points, times):
+    """The scene's path: points (N, 2) in the character's frame with drawing times (N,)."""
+    target = world[0]
+    position, heading = harness.character_start(addon, target)
+    return harness.make_path(addon, path_suite.place(points, position, heading), times)
+
+
+def test_a_pause_drawn_into_the_stroke_stands_and_its_joins_do_not_pop(addon, world, facing):
+    """Walk, hold the pen still for 2 s, draw on: the character stands about those 2 s
+    where the pen stood (5 m along), and walks on without a pop."""
+    _, db, _ = world
+    drawn(addon, world, *path_suite.paused(PAUSE_S))
+    heads, result = bake_read_back(addon, world)
+    hips = heads[:, db.roles["hips"], :2]
+    stood_s, first, last = bench_directing.longest_stand(hips, FPS)
+    assert PAUSE_STANDS_S[0] <= stood_s <= PAUSE_STANDS_S[1], stood_s
+    where = harness.progress_along(addon, result.path, hips[first:last + 1])
+    assert np.all(np.abs(where - 5.0) < 0.5), (where.min(), where.max())
+    join_frames = int(bench_directing.PAUSE_JOIN_S * FPS)
+    join = heads[max(first - join_frames, 0):last + join_frames]
+    accel = addon.core.metrics.max_joint_acceleration(join, db.roles["hips"], FPS)
+    assert accel <= goals.MAX_JOINT_ACCELERATION_M_S2, accel
+    assert result.simulation.arrived
