@@ -60,6 +60,7 @@ database cache therefore lives only as long as the run, unless --cache-dir is gi
 
 import argparse
 import atexit
+import errno
 import os
 import secrets
 import shutil
@@ -224,7 +225,9 @@ def writable_problem(path, directory):
         os.close(fd)
         os.remove(probe)
     except OSError as e:
-        return f"'{parent}' cannot be written ({e.strerror})"
+        # a folder that is there but takes no files (/proc) says ENOENT: not the reason to show
+        reason = "it takes no new files" if e.errno == errno.ENOENT else e.strerror
+        return f"no file can be made in the folder '{parent}' ({reason}): give a path in a folder you can write to"
     return None
 
 
@@ -437,6 +440,19 @@ def apply_settings(settings, args):
         settings.use_foot_locking = False
 
 
+def speed_text(settings, timed):
+    """How fast the bake takes the path, as the Speed setting says (said once in the log):
+    Constant is Speed; Drawn is the drawing's speed times the scale, and for a path without
+    drawing times Speed, slowing before sharp corners with the pace network's facing."""
+    if settings.speed_mode == 'CONSTANT':
+        return f"constant {settings.speed:g} m/s"
+    if timed:
+        scale = settings.drawn_speed_scale
+        return "the drawn speed" + (f" x {scale:g}" if scale != 1.0 else "")
+    corners = ", slower before sharp corners" if settings.direction_mode == 'PACE' else ""
+    return f"{settings.speed:g} m/s{corners} (no drawing times)"
+
+
 def report_figures(scene):
     s = scene.motion_matching
     fps = scene.render.fps / scene.render.fps_base
@@ -507,8 +523,7 @@ def run(args):
         path = bridge.bake.path_as_baked(path_ob, bridge.request.from_scene(scene))
     except MotionMatchingError as e:
         raise BatchError(f"the path from '{args.path}' cannot be followed: {e}") from None
-    log(f"path '{path_ob.name}': {path.length:.2f} m, "
-        f"{'drawn speed' if path.timed else f'constant {settings.speed:g} m/s'}")
+    log(f"path '{path_ob.name}': {path.length:.2f} m, {speed_text(settings, path.timed)}")
 
     log(f"importing {len(clips_in)} BVH file(s)")
     before = set(bpy.data.objects)
@@ -536,7 +551,7 @@ def run(args):
         ob.select_set(False)
     bpy.context.view_layer.objects.active = target
     log(f"baking onto '{target.name}' ({settings.direction_mode.lower()} facing, "
-        f"{settings.trajectory_mode.lower()} re-join, speed {settings.speed_mode.lower()})")
+        f"{settings.trajectory_mode.lower()} re-join)")
     try:
         result = bpy.ops.motion_matching.bake()
     except (RuntimeError, AttributeError) as e:

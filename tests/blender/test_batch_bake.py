@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from conftest import ACCAD_DIR, REPO_DIR
 
 BATCH = REPO_DIR / "tools" / "batch_bake.py"
@@ -67,3 +69,69 @@ def test_ctrl_c_inside_blenders_importer_stops_cleanly(tmp_path):
     assert status == 130 and "Traceback" not in err, err
     assert seconds < 1.0, seconds
     assert left == [], left
+
+
+def log_lines(stdout):
+    """The run's own log lines ('batch_bake: ...'), without the bake's figures (indented)."""
+    return [line for line in stdout.splitlines() if line.startswith("batch_bake: ") and
+            not line.startswith("batch_bake:   ")]
+
+
+def speed_lines(stdout):
+    """The log lines that say how fast the character goes."""
+    return [line for line in log_lines(stdout) if "speed" in line or "m/s" in line]
+
+
+def test_the_log_says_once_how_fast_an_untimed_path_is_walked(tmp_path):
+    """Issue 24 item 8: an untimed JSON path in the default Drawn speed mode goes at Speed
+    (1.4 m/s); the log said 'constant 1.4 m/s', then 'speed drawn'."""
+    path = tmp_path / "untimed.json"
+    path.write_text(json.dumps([[0.25 * i, 0.0] for i in range(17)]))
+    done = subprocess.run([sys.executable, str(BATCH), "--bvh", str(ACCAD_DIR), "--path", str(path), "--output",
+                           str(tmp_path / "out.blend")], capture_output=True, text=True, timeout=300, cwd=str(REPO_DIR))
+    assert done.returncode == 0, done.stderr[-3000:]
+    said = speed_lines(done.stdout)
+    assert len(said) == 1, said
+    assert said[0].endswith("4.00 m, 1.4 m/s, slower before sharp corners (no drawing times)"), said
+
+
+README = REPO_DIR / "README.md"
+
+
+def readme_batch_command():
+    """The arguments of the README's batch example (the first command of its batch section)."""
+    import shlex
+    section = README.read_text().split("## Headless batch bake", 1)[1]
+    block = section.split("```sh", 1)[1].split("```", 1)[0]
+    command = shlex.split(block.strip())
+    assert command[:2] == [".venv/bin/python", "tools/batch_bake.py"], command
+    return command[2:]
+
+
+def test_the_readme_batch_example_runs_on_shipped_files(tmp_path):
+    """Issue 24 item 8: the README's example named a route.json that is not shipped. Its
+    inputs are files of the repository, and it runs (into a temporary --output)."""
+    args = readme_batch_command()
+    for flag in ("--bvh", "--path"):
+        shipped = REPO_DIR / args[args.index(flag) + 1]
+        assert shipped.exists(), f"the README's {flag} {shipped.relative_to(REPO_DIR)} is not shipped"
+    args[args.index("--output") + 1] = str(tmp_path / "walk.blend")
+    done = subprocess.run([sys.executable, str(BATCH), *args], capture_output=True, text=True, timeout=300,
+                          cwd=str(REPO_DIR))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (tmp_path / "walk.blend").is_file()
+    said = speed_lines(done.stdout)                     # the demo path is timed: its speed is the drawing's
+    assert len(said) == 1 and said[0].endswith(" m, the drawn speed"), said
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc (a folder that takes no new files)")
+def test_an_output_in_a_folder_that_takes_no_files_says_what_is_wrong_and_what_to_do(tmp_path):
+    """Issue 24 item 8: an --output in a folder that exists but takes no files (/proc)
+    said "No such file or directory" of a folder that is there."""
+    done = subprocess.run([sys.executable, str(BATCH), "--bvh", str(ACCAD_DIR / "Male2_B3_Walk.bvh"), "--path",
+                           str(REPO_DIR / "data" / "paths" / "demo_path.json"), "--output", "/proc/pmm/out.blend"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1, done.stderr
+    message = done.stderr.strip().splitlines()[-1]
+    assert message.startswith("batch_bake: error: --output cannot be written: ") and "'/proc'" in message, message
+    assert "No such file or directory" not in message and "a folder you can write to" in message, message
