@@ -219,7 +219,10 @@ def register():
     bpy.types.Scene.motion_matching = PointerProperty(type=MOTION_MATCHING_SceneSettings)
     bpy.types.Armature.motion_matching_bone_map = PointerProperty(type=MOTION_MATCHING_BoneMap)
     bpy.types.Object.motion_matching_marks = CollectionProperty(type=MOTION_MATCHING_Mark)
-    bpy.types.Object.motion_matching_marks_index = IntProperty(name="Active Mark", default=0, min=0)
+    # Removing or moving a mark sets the active one (operators/marks.py): the collection's
+    # change itself reports nothing, so this tags for Live too (the signature decides).
+    bpy.types.Object.motion_matching_marks_index = IntProperty(name="Active Mark", default=0, min=0,
+                                                               update=_bake_input_changed)
     bpy.types.Object.motion_matching_clip_tags = StringProperty(
         name="Tags", default="",
         description="Gait tags of this clip, comma-separated (walk, run, backward, sidestep, turn, stand or "

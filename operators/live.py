@@ -9,9 +9,9 @@ stopped for SETTLE_S (a stroke being drawn changes the drawing at every step: th
 comes after the pen lifts), through a one-shot timer; headless it bakes at once. Turning
 Live off, or Esc, stops it: turning Live on in the UI starts a modal live session
 (MOTION_MATCHING_OT_live_session, a window handler that lets every event through, waits
-for Esc, which turns Live off, and every WATCH_S compares the signature, for the changes
-no property update reports: a mark removed or reordered; it ends by itself when Live is
-turned off). A file opened with Live on goes on live: its result there counts as the last
+for Esc, which turns Live off, and every WATCH_S compares the signature, for a change no
+property update reports, a mark collection edited from Python say; it ends by itself when
+Live is turned off). A file opened with Live on goes on live: its result there counts as the last
 live bake (no bake at load; a stale one is baked again), and in the UI its session starts
 again (Blender ends every modal handler when it loads a file). Handlers, timers and session
 go on unregister."""
@@ -123,8 +123,8 @@ class MOTION_MATCHING_OT_live_session(bpy.types.Operator):
         if context.window is None or _session["running"] or not context.scene.motion_matching.live:
             return {'CANCELLED'}
         context.window_manager.modal_handler_add(self)
-        # A change no property update reports (a mark removed or reordered, a collection
-        # edited from Python) is caught by comparing the signature on a window timer.
+        # A change no property update reports (a mark collection edited from Python) is
+        # caught by comparing the signature on a window timer.
         _session["timer"] = context.window_manager.event_timer_add(WATCH_S, window=context.window)
         _session["running"] = True
         return {'RUNNING_MODAL'}

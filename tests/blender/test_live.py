@@ -192,3 +192,13 @@ def test_the_live_session_bakes_a_change_no_property_reports(addon, live_on):
     op_class = addon.operators.live.MOTION_MATCHING_OT_live_session
     assert op_class.modal(session, context, SimpleNamespace(type='TIMER', value='NOTHING')) == {'PASS_THROUGH'}
     assert live_result(addon, target) == first != with_mark            # headless the check bakes at once
+
+
+@pytest.mark.parametrize("operator", ["remove_mark", "move_mark"])
+def test_live_rebakes_when_a_mark_is_removed_or_moved_with_its_operator(addon, live_on, operator):
+    target, ob, first = live_on
+    assert bpy.ops.motion_matching.add_mark(distance=3.0) == {'FINISHED'}
+    ob.motion_matching_marks[0].hold = 1.0
+    with_mark = rebaked(addon, target, first)
+    assert getattr(bpy.ops.motion_matching, operator)() == {'FINISHED'}
+    rebaked(addon, target, with_mark)
