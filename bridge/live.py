@@ -13,6 +13,8 @@ import time
 from dataclasses import fields
 
 import bpy
+import mathutils
+import numpy as np
 
 from ..core.errors import MotionMatchingError
 from . import bake, preview, request
@@ -47,8 +49,13 @@ def signature(scene):
 
 
 def _value_key(value):
-    """A request field's value as a comparable key, the same in every session: an ID by its name."""
-    return value.name if isinstance(value, bpy.types.ID) else value
+    """A request field's value as a key that compares with == and reads the same in every
+    session: an ID by its name, an array or matrix by its numbers."""
+    if isinstance(value, bpy.types.ID):
+        return value.name
+    if isinstance(value, (np.ndarray, mathutils.Matrix, mathutils.Vector)):
+        return tuple(np.asarray(value, dtype=float).round(9).ravel().tolist())
+    return value
 
 
 def key_digest(key):

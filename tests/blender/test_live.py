@@ -202,3 +202,13 @@ def test_live_rebakes_when_a_mark_is_removed_or_moved_with_its_operator(addon, l
     with_mark = rebaked(addon, target, first)
     assert getattr(bpy.ops.motion_matching, operator)() == {'FINISHED'}
     rebaked(addon, target, with_mark)
+
+
+def test_a_request_field_holding_an_array_or_matrix_is_a_comparable_key(addon):
+    """A BakeRequest field may hold numbers as an array or matrix (a world matrix): its key
+    compares with == (an array's == would not give one truth value) and reads the same later."""
+    import mathutils
+    import numpy as np
+    key = addon.bridge.live._value_key
+    assert key(np.eye(2)) == key(mathutils.Matrix.Identity(2)) == (1.0, 0.0, 0.0, 1.0)
+    assert (key(np.arange(3.0)), 1) == (key(np.arange(3.0)), 1) and repr(key(np.arange(3.0))) == "(0.0, 1.0, 2.0)"
