@@ -30,6 +30,7 @@ captured stand's toes touch its floor, the target's touch where its reference po
 them), two-bone IK on the target's thigh, shin and foot.
 """
 
+import re
 from dataclasses import dataclass, is_dataclass, replace
 
 import numpy as np
@@ -39,7 +40,7 @@ from .errors import MotionMatchingError
 from .footlock import lock_feet, stand_toe_height_m
 from .inertialize import continued_channels
 from .output import BakedMotion
-from .skeleton import SIDE_WORDS, Skeleton, _candidates, normalise_name
+from .skeleton import SIDE_WORDS, Skeleton, normalise_name
 
 SIDES = ("left", "right")
 LIMB_PARTS = ("clavicle", "upperarm", "forearm", "hand", "thigh", "shin", "foot", "toe")
@@ -51,20 +52,37 @@ ROLE_LABELS = {
         ("clavicle", "Clavicle"), ("upperarm", "Upper Arm"), ("forearm", "Forearm"), ("hand", "Hand"),
         ("thigh", "Thigh"), ("shin", "Shin"), ("foot", "Foot"), ("toe", "Toe"))},
 }
-# Names tried per part (after normalise_name: lower case, no mixamorig:/DEF-/ORG- prefix,
-# '.L'/'_l' -> trailing 'l'). {side} is 'left'/'right' or 'l'/'r'.
+# The target's bone names, tried per part in this order on target_name(bone): lower case,
+# without rig prefixes (mixamorig:, mixamorig1:, DEF-, Bip01, CC_Base_, J_Bip_, ...) and
+# separators, '.L'/'_l'/' L' -> 'l'. {side} is 'left'/'right' or 'l'/'r'. Mixamo and
+# Ready Player Me (LeftUpLeg, LeftLeg, LeftShoulder, LeftArm), Unreal (thigh_l, calf_l,
+# ball_l, clavicle_l, upperarm_l, lowerarm_l), Unity and glTF game rigs (UpperLeg_L,
+# LowerLeg_L, Toes_L, Shoulder_L, UpperArm_L, LowerArm_L), BVH (LeftHip, LeftKnee,
+# LeftAnkle, LeftCollar, LeftShoulder = upper arm, LeftElbow, LeftWrist), Daz (lShldrBend),
+# Character Creator, 3ds Max Biped, Rigify, VRoid. The arms are then read along the chain
+# from the chest to the hand (detect_arm), so 'shoulder' is the clavicle or the upper arm
+# as the hierarchy says.
 PART_PATTERNS = {
-    "clavicle": ["{side}shoulder", "shoulder{side}", "{side}clavicle", "clavicle{side}", "{side}collar",
-                 "collar{side}"],
-    "upperarm": ["{side}arm", "{side}upperarm", "upperarm{side}", "arm{side}", "{side}humerus", "humerus{side}"],
-    "forearm": ["{side}forearm", "forearm{side}", "{side}lowerarm", "lowerarm{side}", "{side}elbow", "elbow{side}",
-                "{side}radius", "radius{side}"],
-    "hand": ["{side}hand", "hand{side}", "{side}wrist", "wrist{side}"],
+    "thigh": ["{side}upleg", "upleg{side}", "{side}thigh", "thigh{side}", "{side}upperleg", "upperleg{side}",
+              "{side}thighbend", "{side}femur", "femur{side}", "{side}hip", "hip{side}", "{side}leg", "leg{side}"],
     "shin": ["{side}leg", "leg{side}", "{side}shin", "shin{side}", "calf{side}", "{side}calf", "{side}lowerleg",
              "lowerleg{side}", "{side}knee", "knee{side}", "{side}tibia", "tibia{side}"],
+    "foot": ["{side}foot", "foot{side}", "{side}ankle", "ankle{side}"],
+    "toe": ["{side}toebase", "toebase{side}", "{side}toe", "toe{side}", "{side}toes", "toes{side}", "{side}ball",
+            "ball{side}", "{side}toe0", "toe0{side}", "{side}toe01", "toe01{side}"],
+    "clavicle": ["{side}clavicle", "clavicle{side}", "{side}collar", "collar{side}", "{side}collarbone",
+                 "{side}shoulder", "shoulder{side}"],
+    "upperarm": ["{side}arm", "arm{side}", "{side}upperarm", "upperarm{side}", "{side}shldrbend", "{side}shldr",
+                 "shldr{side}", "{side}humerus", "humerus{side}"],
+    "forearm": ["{side}forearm", "forearm{side}", "{side}lowerarm", "lowerarm{side}", "{side}forearmbend",
+                "{side}elbow", "elbow{side}", "{side}radius", "radius{side}"],
+    "hand": ["{side}hand", "hand{side}", "{side}wrist", "wrist{side}"],
 }
+HIPS_NAMES = ("hips", "hip", "pelvis")
 HEAD_NAMES = ("head",)
+NECK_NAME = "neck"           # neck, neck01, Neck1: never the chest
 CHEST_NAMES = ("chest", "spine2", "spine03", "spine3", "upperchest", "spine1")
+TARGET_PREFIXES = re.compile(r"^(cc_base_|j_bip_)", re.I)   # Character Creator, VRoid (then normalise_name's)
 # Rigify's meta-rig and its DEF-/ORG- bones: the spine is one chain of numbered bones.
 RIGIFY_SPINE = {"hips": "spine", "chest": "spine.003", "head": "spine.006"}
 MIN_BONE_M = 1e-4            # a leg segment shorter than this is degenerate
@@ -90,6 +108,15 @@ RIGIFY_CONTROL_PARENTS = {"torso": None, "chest": "torso", "neck": "chest", "hea
                                  ("shoulder", "chest"), ("upper_arm_fk", "shoulder"), ("forearm_fk", "upper_arm_fk"),
                                  ("hand_fk", "forearm_fk"), ("thigh_fk", "torso"), ("shin_fk", "thigh_fk"),
                                  ("foot_fk", "shin_fk"), ("toe_fk", "foot_fk"))}}
+# The keyed control that moves each of the meta-rig's bones, so a map may name a Rigify
+# rig's DEF-/ORG- bones (DEF-thigh.L and its segment DEF-thigh.L.001 -> thigh_fk.L).
+# The lower spine follows the torso, the upper the chest (Rigify's spine blend).
+RIGIFY_DRIVERS = {"spine": "torso", "spine.001": "torso", "spine.002": "chest", "spine.003": "chest",
+                  "spine.004": "neck", "spine.005": "neck", "spine.006": "head",
+                  **{f"{bone}.{x}": f"{control}.{x}" for x in ("L", "R") for bone, control in (
+                      ("shoulder", "shoulder"), ("upper_arm", "upper_arm_fk"), ("forearm", "forearm_fk"),
+                      ("hand", "hand_fk"), ("thigh", "thigh_fk"), ("shin", "shin_fk"), ("foot", "foot_fk"),
+                      ("toe", "toe_fk"))}}
 # (bone, custom property, value) keyed with the bake on a Rigify rig: FK legs and arms,
 # neck and head following the chest.
 RIGIFY_SWITCHES = tuple((f"{limb}_parent.{x}", "IK_FK", 1.0) for limb in ("thigh", "upper_arm") for x in ("L", "R")) + \
@@ -116,10 +143,39 @@ def rigify_control_skeleton(full):
     return Skeleton(names, parents, full.rest[index], lengths)
 
 
+def rigify_control_of(bone):
+    """The keyed control (RIGIFY_CONTROL_PARENTS) that moves bone `bone` of a Rigify rig:
+    the control itself, or the one driving a DEF-/ORG- bone (RIGIFY_DRIVERS, a segment
+    '.001' as its bone); None for any other bone (MCH-, IK, tweak)."""
+    if bone in RIGIFY_CONTROL_PARENTS:
+        return bone
+    match = re.fullmatch(r"(?:DEF|ORG)-(.+?)(\.\d{3})?", bone)
+    if match is None:
+        return None
+    return RIGIFY_DRIVERS.get(match.group(1) + (match.group(2) or "")) or RIGIFY_DRIVERS.get(match.group(1))
+
+
+def _rigify_overrides(overrides):
+    """role -> keyed control of a map set by hand on a Rigify rig (rigify_control_of)."""
+    out = {}
+    for role, bone in overrides.items():
+        control = rigify_control_of(bone)
+        if control is None:
+            example = RIGIFY_CONTROLS.get(role, "thigh_fk.L")
+            raise RetargetError(f"The bone map names '{bone}' for {ROLE_LABELS[role]}, but on a Rigify rig the bake "
+                                f"keys its controls: pick the control (such as '{example}') or the DEF- or ORG- "
+                                f"bone it drives in Bake > Bone Map")
+        out[role] = control
+    return out
+
+
+def target_name(name):
+    """A target bone's name as PART_PATTERNS spell it (core.skeleton.normalise_name after
+    the game rigs' prefixes, TARGET_PREFIXES)."""
+    return normalise_name(TARGET_PREFIXES.sub("", name.strip()))
+
+
 def _side_candidates(part, side):
-    if part in ("thigh", "foot", "toe"):
-        kind = {"thigh": "upleg", "foot": "foot", "toe": "toe"}[part]
-        return _candidates(f"{side}_{kind}")
     return [p.format(side=s) for p in PART_PATTERNS[part] for s in SIDE_WORDS[side]]
 
 
@@ -140,85 +196,159 @@ def chain_between(parents, top, bottom):
     return up[:up.index(bottom)][::-1]
 
 
+def common_ancestor(parents, bones):
+    """The lowest bone that is `bones`' own or ancestor of all of them; None when none is."""
+    shared = _ancestors(parents, bones[0])
+    for b in bones[1:]:
+        up = set(_ancestors(parents, b))
+        shared = [i for i in shared if i in up]
+    return shared[0] if shared else None
+
+
+class _Names:
+    """A target's bones by name (target_name) and hierarchy, for detect_body_map."""
+
+    def __init__(self, names, parents):
+        self.names, self.parents = list(names), np.asarray(parents)
+        self.norm = [target_name(n) for n in names]
+        self.lookup = {n: i for i, n in enumerate(names)}
+
+    def first(self, candidates, among=None, exclude=()):
+        """The first bone (index) whose name is a candidate, in candidate order; among:
+        only these indices."""
+        among = range(len(self.names)) if among is None else among
+        for c in candidates:
+            for i in among:
+                if self.norm[i] == c and self.names[i] not in exclude:
+                    return i
+        return None
+
+    def fill(self, found, role, candidates, among=None):
+        """found[role] = the first bone named as a candidate and in no other role, if any
+        and the role is not set yet."""
+        i = None if role in found else self.first(candidates, among, exclude=set(found.values()))
+        if i is not None:
+            found[role] = self.names[i]
+
+
+def detect_leg(bones, found, side):
+    """Fill `found` (role -> name) with the leg of `side`: thigh and foot by name, the toe
+    by name below the foot, the shin by name between thigh and foot, else the middle bone
+    between them."""
+    bones.fill(found, f"{side}_thigh", _side_candidates("thigh", side))
+    bones.fill(found, f"{side}_foot", _side_candidates("foot", side))
+    thigh, foot = (bones.lookup.get(found.get(f"{side}_{p}")) for p in ("thigh", "foot"))
+    if foot is not None:
+        below = [i for i in range(len(bones.names)) if chain_between(bones.parents, i, foot)]
+        bones.fill(found, f"{side}_toe", _side_candidates("toe", side), among=below)
+    between = chain_between(bones.parents, foot, thigh) if thigh is not None and foot is not None else None
+    if f"{side}_shin" not in found and between and len(between) >= 2:
+        mids = between[:-1]
+        named = bones.first(_side_candidates("shin", side), among=mids)
+        found[f"{side}_shin"] = bones.names[named if named is not None else mids[len(mids) // 2]]
+
+
+def detect_hips(bones, found):
+    """The hips: the bone both thighs hang from (their lowest common ancestor), or a bone
+    named as hips above it (Character Creator's Hip above its Pelvis); by name alone when
+    the thighs are not both known."""
+    if "hips" in found:
+        return
+    named = bones.first(HIPS_NAMES)
+    thighs = [found.get(f"{s}_thigh") for s in SIDES]
+    if all(thighs):
+        common = common_ancestor(bones.parents, [bones.lookup[t] for t in thighs])
+        if common is not None and common not in (bones.lookup[t] for t in thighs):
+            above = _ancestors(bones.parents, common)
+            named = named if named in above else common
+    if named is not None:
+        found["hips"] = bones.names[named]
+
+
+def detect_chest(bones, found):
+    """The chest: the spine bone the neck and both arms hang from (the lowest common
+    ancestor of the head and the hands, below the hips; below a neck where the clavicles
+    hang from it, as on 3ds Max's Biped); by name when those are not known. So a clavicle
+    is never the chest (BVH's LeftCollar -> LeftShoulder, the upper arm)."""
+    if "chest" in found:
+        return
+    hips = bones.lookup.get(found.get("hips"))
+    ends = [bones.lookup[found[r]] for r in ("left_hand", "right_hand", "head") if r in found]
+    chest = None
+    if len(ends) >= 2:
+        chest = common_ancestor(bones.parents, ends)
+        while chest is not None and bones.norm[chest].startswith(NECK_NAME):
+            chest = bones.parents[chest] if bones.parents[chest] >= 0 else None
+        if chest is None or chest in ends or hips is not None and hips not in _ancestors(bones.parents, chest)[1:]:
+            chest = None
+    if chest is None:
+        chest = bones.first(CHEST_NAMES, exclude=set(found.values()))
+    if chest is not None:
+        found["chest"] = bones.names[chest]
+
+
+def detect_arm(bones, found, side):
+    """Fill `found` with the arm of `side` ending at its hand: along the chain from the
+    chest to the hand, the forearm, the upper arm and the clavicle in turn, each by name in
+    what is left of the chain above the last, else the next bone up; without that chain,
+    each by name."""
+    taken = set(found.values())
+    hand, chest = bones.lookup.get(found.get(f"{side}_hand")), bones.lookup.get(found.get("chest"))
+    chain = chain_between(bones.parents, hand, chest) if hand is not None and chest is not None else None
+    above = chain[:-1] if chain else None          # chest (excluded) .. hand (excluded), outwards
+    for part in ("forearm", "upperarm", "clavicle"):
+        role = f"{side}_{part}"
+        if role in found:
+            i = bones.lookup[found[role]]
+        elif above is None:
+            i = bones.first(_side_candidates(part, side), exclude=taken)
+        elif above:
+            i = bones.first(_side_candidates(part, side), among=above, exclude=taken)
+            i = above[-1] if i is None else i
+        else:
+            break
+        if i is None:
+            continue
+        found[role] = bones.names[i]
+        taken.add(bones.names[i])
+        if above is not None and i in above:
+            above = above[:above.index(i)]
+
+
 def detect_body_map(names, parents, overrides=None):
     """role -> bone name for every role found (BODY_ROLES), overrides (role -> name) first.
 
-    Raises RetargetError for a map that names a bone the armature lacks or one bone for
-    two roles. Roles not found are left out (see check_body_map)."""
-    parents = np.asarray(parents)
+    Legs by name (detect_leg), the hips where the thighs meet (detect_hips), the chest
+    where the neck and arms meet (detect_chest), the arms along the chest-to-hand chain
+    (detect_arm). On a Rigify rig (its bones, or its keyed controls only) the map is its
+    controls; a bone set by hand there may be a control or the DEF-/ORG- bone it drives.
+    Raises RetargetError for a map that names a bone the armature lacks. Roles not found
+    are left out (see check_body_map)."""
     overrides = {r: b for r, b in (overrides or {}).items() if b}
-    for role, bone in overrides.items():
+    for role in overrides:
         if role not in BODY_ROLES:
             raise RetargetError(f"Unknown bone-map role '{role}'")
+    if is_rigify_rig(names) or set(RIGIFY_CONTROL_PARENTS) == set(names):
+        return {**RIGIFY_CONTROLS, **_rigify_overrides(overrides)}
+    for role, bone in overrides.items():
         if bone not in names:
             raise RetargetError(f"The bone map names bone '{bone}' for {ROLE_LABELS[role]}, but the armature "
                                 f"has no such bone (renamed or deleted?): pick another in Bake > Bone Map")
-    norm = [normalise_name(n) for n in names]
-    lookup = {n: i for i, n in enumerate(names)}
-    found = {}
-
-    def by_name(cands, exclude=()):
-        for c in cands:
-            for i, n in enumerate(norm):
-                if n == c and names[i] not in exclude:
-                    return names[i]
-        return None
-
-    taken = set(overrides.values())
-    if is_rigify_rig(names) or set(RIGIFY_CONTROL_PARENTS) == set(names):
-        return {**RIGIFY_CONTROLS, **overrides}
-    # Rigify (meta-rig, DEF-/ORG- bones): numbered spine bones.
-    for prefix in ("", "DEF-", "ORG-"):
-        if all(prefix + b in lookup for b in RIGIFY_SPINE.values()) and prefix + "thigh.L" in lookup:
-            for role, bone in RIGIFY_SPINE.items():
-                found[role] = prefix + bone
+    bones = _Names(names, parents)
+    found = dict(overrides)
+    for prefix in ("", "DEF-", "ORG-"):      # Rigify's numbered spine (meta-rig, DEF-/ORG- bones)
+        if all(prefix + b in bones.lookup for b in RIGIFY_SPINE.values()) and prefix + "thigh.L" in bones.lookup:
+            found = {**{role: prefix + bone for role, bone in RIGIFY_SPINE.items()}, **found}
             break
     for side in SIDES:
-        for part in ("thigh", "foot", "toe", "clavicle", "upperarm", "forearm", "hand"):
-            role = f"{side}_{part}"
-            if role not in found:
-                bone = by_name(_side_candidates(part, side), taken)
-                if bone is not None:
-                    found[role] = bone
-        found.update({k: v for k, v in overrides.items() if k.startswith(side)})
-        # Shin: the foot's parent when the thigh is its grandparent, else by name between them.
-        thigh, foot = found.get(f"{side}_thigh"), found.get(f"{side}_foot")
-        if f"{side}_shin" not in found and thigh and foot:
-            between = chain_between(parents, lookup[foot], lookup[thigh])
-            if between and len(between) >= 2:
-                mids = between[:-1]
-                named = [i for c in _side_candidates("shin", side) for i in mids if norm[i] == c]
-                found[f"{side}_shin"] = names[named[0] if named else mids[len(mids) // 2]]
-        # Forearm the same way, between upper arm and hand.
-        upper, hand = found.get(f"{side}_upperarm"), found.get(f"{side}_hand")
-        if f"{side}_forearm" not in found and upper and hand:
-            between = chain_between(parents, lookup[hand], lookup[upper])
-            if between and len(between) >= 2:
-                found[f"{side}_forearm"] = names[between[0]]
-    if "hips" not in found:
-        hips = overrides.get("hips") or by_name(_candidates("hips"))
-        thighs = [found.get(f"{s}_thigh") for s in SIDES]
-        if all(thighs):
-            # The lowest common ancestor of the thighs is the pelvis when no name says so.
-            common = [i for i in _ancestors(parents, lookup[thighs[0]])[1:]
-                      if i in _ancestors(parents, lookup[thighs[1]])]
-            if common and (hips is None or lookup[hips] not in _ancestors(parents, lookup[thighs[0]])):
-                hips = names[common[0]]
-        if hips is not None:
-            found["hips"] = hips
-    if "chest" not in found:
-        arm_root = next((found.get(f"left_{p}") for p in ("clavicle", "upperarm") if found.get(f"left_{p}")), None)
-        if arm_root is not None and parents[lookup[arm_root]] >= 0:
-            found["chest"] = names[parents[lookup[arm_root]]]
-        else:
-            chest = by_name(CHEST_NAMES)
-            if chest is not None:
-                found["chest"] = chest
-    if "head" not in found:
-        head = by_name(HEAD_NAMES)
-        if head is not None:
-            found["head"] = head
-    found.update(overrides)
+        detect_leg(bones, found, side)
+    detect_hips(bones, found)
+    bones.fill(found, "head", HEAD_NAMES)
+    for side in SIDES:
+        bones.fill(found, f"{side}_hand", _side_candidates("hand", side))
+    detect_chest(bones, found)
+    for side in SIDES:
+        detect_arm(bones, found, side)
     return found
 
 

@@ -126,8 +126,10 @@ def bake_problems(scene):
 
 
 def bone_map_rows(ob):
-    """[(role, label, detected bone or "")] of armature `ob`'s Bone Map, and a status line:
-    how the bake will key it, or what is wrong with its map. Never raises."""
+    """[(role, label, bone or "")] of armature `ob`'s Bone Map, the bone the bake keys for
+    each role (detected, or on a Rigify rig the control of a DEF-/ORG- bone picked), and a
+    status line: how the bake will key it, or what is wrong with its map (then no bones).
+    Never raises."""
     from ..bridge import retarget as bridge_retarget
     from ..core import retarget as core_retarget
     if ob is None or ob.type != 'ARMATURE' or not hasattr(ob.data, "motion_matching_bone_map"):
@@ -136,7 +138,8 @@ def bone_map_rows(ob):
         found = bridge_retarget.body_map(ob)
         skeleton = bridge_retarget.mapped_skeleton(ob)
         core_retarget.check_body_map(found, skeleton.names, skeleton.parents, skeleton.rest, ob.name)
-        status = ("Rigify rig: keys its FK controls, IK/FK switches at FK" if core_retarget.is_rigify_rig(
+        status = ("Rigify rig: keys its FK controls (a DEF-/ORG- bone picked keys its control), IK/FK "
+                  "switches at FK" if core_retarget.is_rigify_rig(
             [b.name for b in ob.data.bones]) else f"{len(found)} roles mapped; other bones are never keyed")
     except MotionMatchingError as error:            # drawn, never raised (the bake reports it too)
         found, status = {}, str(error)
@@ -433,11 +436,12 @@ class MOTION_MATCHING_PT_bake_bones(_MotionPanel, bpy.types.Panel):
             return
         bone_map = target.data.motion_matching_bone_map
         col = layout.column(align=True)
-        col.label(text=status, icon='INFO' if "mapped" in status or "Rigify" in status else 'ERROR')
+        col.label(text=status, icon='INFO' if any(detected for _, _, detected in rows) else 'ERROR')
         for role, label, detected in rows:
             split = col.split(factor=0.6, align=True)
             split.prop_search(bone_map, role, target.data, "bones", text=label)
-            split.label(text=detected if not getattr(bone_map, role) else "")
+            chosen = getattr(bone_map, role)
+            split.label(text=detected if not chosen else f"keys {detected}" if detected and detected != chosen else "")
         row = layout.row(align=True)
         row.prop(bone_map, "use_reference_frame")
         sub = row.row()

@@ -411,3 +411,86 @@ def test_bad_targets_and_maps_say_what_is_wrong_and_leave_the_scene_unchanged(ad
     single = bpy.context.object
     settings.target = single
     _bake_fails(r"humanoid")
+
+
+# CMU's clip renamed to BVH's classic layout (other CMU conversions): LeftCollar and
+# RightCollar hang off the chest beside the neck, LeftShoulder is the upper arm.
+CMU_COLLAR_LAYOUT = {f"{s}{old}": f"{s}{new}" for s in ("Left", "Right") for old, new in (
+    ("Shoulder", "Collar"), ("Arm", "Shoulder"), ("ForeArm", "Elbow"), ("Hand", "Wrist"), ("UpLeg", "Hip"),
+    ("Leg", "Knee"), ("Foot", "Ankle"), ("ToeBase", "Toe"))}
+CMU_COLLAR_LAYOUT["Spine1"] = "Chest"
+TOE_ON_FLOOR_M = 0.025          # the lower toe tip of a walking frame, at most this above the floor
+                                # (median: the capture's own toes roll up to 5 cm off it at heel strike)
+TOE_SLIDING_M_S = 0.05          # toe sliding read back (core.metrics.foot_sliding), at most
+
+
+def test_a_cmu_skeleton_whose_clavicles_hang_beside_the_neck_is_baked_onto(addon, world, tmp_path):
+    """The chest is the spine bone the neck and both clavicles hang from, never a clavicle
+    (before: "Head 'Head' is not below Chest (top of spine) 'LeftCollar'"), and the rig walks."""
+    import re
+    text = (harness.REPO_DIR / "data/mocap/cmu/16_11.bvh").read_text()
+    text = re.sub(r"\b(ROOT|JOINT) (\w+)", lambda m: f"{m.group(1)} {CMU_COLLAR_LAYOUT.get(m.group(2), m.group(2))}",
+                  text)
+    (tmp_path / "16_11_collar.bvh").write_text(text)
+    cmu = harness.import_clips_outside([tmp_path / "16_11_collar.bvh"])[0]
+    found = addon.bridge.retarget.body_map(cmu)
+    assert (found["chest"], found["head"]) == ("Chest", "Head"), found
+    assert [found[f"left_{p}"] for p in ("clavicle", "upperarm", "forearm", "hand", "thigh", "shin", "foot", "toe")] \
+        == ["LeftCollar", "LeftShoulder", "LeftElbow", "LeftWrist", "LeftHip", "LeftKnee", "LeftAnkle", "LeftToe"]
+    position, heading, r = start_of(addon, world, cmu)
+    path_from(addon, "straight_walk", position, heading)
+    bpy.context.scene.motion_matching.target = cmu
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    action = cmu.animation_data.action
+    result = addon.bridge.bake.result_for(action.name)
+    heads, tips = harness.read_back(cmu, action, ["Hips", "Head"], ["LeftToe", "RightToe"])
+    metrics = addon.core.metrics
+    error = metrics.distance_to_polyline(heads[FPS:, 0, :2], result.path.points)
+    assert error.mean() <= goals.PATH_ERROR_MEAN_M and error.max() <= goals.PATH_ERROR_MAX_M, error
+    # Toes: the lower of the two on the floor (as high as in the rig's rest) while walking,
+    # never into it, planted without sliding.
+    floor = float(r.reference_toe_height.mean())
+    floor = floor if 0.0 <= floor <= addon.core.retarget.STANDS_ON_FLOOR_BELOW_M else 0.0
+    lowest = tips[FPS:, :, 2].min(axis=1) - floor
+    sliding = metrics.foot_sliding(tips[FPS:], FPS)
+    print("cmu collar layout", {"path_error_mean_m": error.mean(), "sliding_m_s": sliding,
+                                "lower_toe_median_m": np.median(lowest), "lower_toe_min_m": lowest.min()})
+    assert np.median(lowest) <= TOE_ON_FLOOR_M and lowest.min() > -0.01, (np.median(lowest), lowest.min())
+    assert sliding <= TOE_SLIDING_M_S, sliding
+    assert np.median(heads[FPS:, 1, 2] - heads[FPS:, 0, 2]) > 0.4      # the head stays above the hips
+
+
+def test_a_rigify_rig_takes_its_deformation_bones_in_the_bone_map_and_keys_their_controls(addon, world):
+    """Item 7 of issue 24: a Rigify rig's Bone Map offers every bone; a DEF- or ORG- bone
+    picked there keys the control that drives it (before: "the armature has no such bone"),
+    and a bone no keyed control drives is refused, saying what the map takes."""
+    db = world
+    rig = harness.make_rigify_rig("RigifyByDEF", location=(3.0, 3.0, 0.0))
+    main = importlib.import_module(addon.__name__ + ".panels.main")
+    bone_map = rig.data.motion_matching_bone_map
+    picked = {"left_thigh": "DEF-thigh.L", "right_shin": "DEF-shin.R.001", "chest": "ORG-spine.003",
+              "left_hand": "DEF-hand.L", "head": "DEF-spine.006"}
+    for role, bone in picked.items():
+        setattr(bone_map, role, bone)
+    rows, status = main.bone_map_rows(rig)
+    keys = {role: bone for role, _, bone in rows}
+    assert {role: keys[role] for role in picked} == {"left_thigh": "thigh_fk.L", "right_shin": "shin_fk.R",
+                                                     "chest": "chest", "left_hand": "hand_fk.L", "head": "head"}
+    assert "DEF-" in status, status
+    position, heading, _ = start_of(addon, db, rig)
+    path_from(addon, "straight_walk", position, heading)
+    settings = bpy.context.scene.motion_matching
+    settings.target = rig
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    bones, values = keyed_bones(rig)
+    assert {"torso", "thigh_fk.L", "shin_fk.R", "chest", "hand_fk.L", "head"} <= bones, bones
+    assert not any(b.startswith(("DEF-", "ORG-")) for b in bones) and np.all(np.isfinite(values))
+    action = rig.animation_data.action
+    result = addon.bridge.bake.result_for(action.name)
+    assert result.figures["path_error_mean_m"] <= goals.PATH_ERROR_MEAN_M, result.figures
+    _, tips = harness.read_back(rig, action, [], ["DEF-toe.L", "DEF-toe.R"])
+    assert addon.core.metrics.foot_sliding(tips[FPS:], FPS) <= TOE_SLIDING_M_S
+    bone_map.left_thigh = "thigh_ik.L"                    # the IK control: the bake keys FK
+    _bake_fails(r"Rigify rig.*control.*DEF- or ORG-.*Bone Map")
+    for role in picked:
+        setattr(bone_map, role, "")

@@ -212,3 +212,13 @@ def test_a_request_field_holding_an_array_or_matrix_is_a_comparable_key(addon):
     key = addon.bridge.live._value_key
     assert key(np.eye(2)) == key(mathutils.Matrix.Identity(2)) == (1.0, 0.0, 0.0, 1.0)
     assert (key(np.arange(3.0)), 1) == (key(np.arange(3.0)), 1) and repr(key(np.arange(3.0))) == "(0.0, 1.0, 2.0)"
+
+
+def test_a_marks_collection_edited_from_python_bakes_after_an_update_tag(addon, live_on):
+    """What the README says for a collection edit no property reports (marks.remove(i))."""
+    target, ob, first = live_on
+    assert bpy.ops.motion_matching.add_mark(distance=3.0) == {'FINISHED'}
+    with_mark = rebaked(addon, target, first)
+    ob.motion_matching_marks.remove(0)
+    ob.update_tag()
+    assert rebaked(addon, target, with_mark) == first

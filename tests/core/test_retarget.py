@@ -343,3 +343,119 @@ def test_the_standing_row_is_the_middle_of_the_longest_standing_run_within_a_cli
     assert retarget.standing_row(db) == 9 + 5 // 2            # the 5-frame run of clip b, not 4 + 5 across clips
     assert retarget.standing_row(SimpleNamespace(clip_names=["a"], clip_starts=np.array([0, 2]),
                                                  gait=np.array([WALK, WALK]))) is None
+
+
+def humanoid(hips, spine, neck, head, arm, leg, sides=("Left", "Right"), above_hips=(), arm_from=None,
+             extra=()):
+    """(names, parents, expected role -> name) of a humanoid spelt as a rig convention does.
+    arm, leg: [(part or None, name with {s})] from the body outwards (None: a bone between,
+    never mapped: twists); {s} is the side word of `sides`; extra: (name, parent) with {s}
+    hung anywhere (fingers, end bones, IK bones)."""
+    spec, parent = [], None
+    for name in (*above_hips, hips, *spine, *neck, head):
+        spec.append((name, parent))
+        parent = name
+    expect = {"hips": hips, "chest": spine[-1], "head": head}
+    for side, s in zip(("left", "right"), sides):
+        for chain, top in ((arm, arm_from or spine[-1]), (leg, hips)):
+            for part, name in chain:
+                spec.append((name.format(s=s), top))
+                top = name.format(s=s)
+                if part:
+                    expect[f"{side}_{part}"] = top
+        spec += [(n.format(s=s), p.format(s=s)) for n, p in extra]
+    names = [n for n, _ in spec]
+    return names, np.array([names.index(p) if p else -1 for _, p in spec]), expect
+
+
+MIXAMO_ARM = [("clavicle", "{s}Shoulder"), ("upperarm", "{s}Arm"), ("forearm", "{s}ForeArm"), ("hand", "{s}Hand")]
+MIXAMO_LEG = [("thigh", "{s}UpLeg"), ("shin", "{s}Leg"), ("foot", "{s}Foot"), ("toe", "{s}ToeBase")]
+MIXAMO_EXTRA = [("{s}Toe_End", "{s}ToeBase"), ("{s}HandThumb1", "{s}Hand"), ("{s}HandThumb2", "{s}HandThumb1"),
+                ("{s}HandIndex1", "{s}Hand"), ("{s}HandIndex2", "{s}HandIndex1")]
+
+
+def mixamo(prefix):
+    p = lambda parts: [(part, prefix + name) for part, name in parts]
+    return humanoid(prefix + "Hips", [prefix + n for n in ("Spine", "Spine1", "Spine2")], [prefix + "Neck"],
+                    prefix + "Head", p(MIXAMO_ARM), p(MIXAMO_LEG),
+                    extra=[(prefix + n, prefix + q) for n, q in MIXAMO_EXTRA + [("HeadTop_End", "Head")]])
+
+
+TARGET_CONVENTIONS = {
+    **{f"mixamo {prefix or 'bare'}": lambda prefix=prefix: mixamo(prefix)
+       for prefix in ("mixamorig:", "mixamorig1:", "mixamorig9:", "mixamorig_", "")},
+    # BVH's classic layout (CMU in several conversions): the clavicle is LeftCollar and
+    # LeftShoulder the upper arm.
+    "bvh collar": lambda: humanoid("Hips", ["Chest"], ["Neck"], "Head",
+                                   [("clavicle", "{s}Collar"), ("upperarm", "{s}Shoulder"), ("forearm", "{s}Elbow"),
+                                    ("hand", "{s}Wrist")],
+                                   [("thigh", "{s}Hip"), ("shin", "{s}Knee"), ("foot", "{s}Ankle"), ("toe", "{s}Toe")]),
+    # CMU as shipped in data/mocap/cmu: hip joints between the hips and thighs, two necks.
+    "cmu": lambda: humanoid("Hips", ["LowerBack", "Spine", "Spine1"], ["Neck", "Neck1"], "Head", MIXAMO_ARM,
+                            [(None, "{s[0]}HipJoint"), *MIXAMO_LEG],
+                            extra=[("{s}FingerBase", "{s}Hand"), ("{s[0]}Thumb", "{s}Hand")]),
+    # Unity humanoid names, as glTF and FBX game characters spell them.
+    "unity": lambda: humanoid("Hips", ["Spine", "Chest", "UpperChest"], ["Neck"], "Head",
+                              [("clavicle", "Shoulder_{s}"), ("upperarm", "UpperArm_{s}"),
+                               ("forearm", "LowerArm_{s}"), ("hand", "Hand_{s}")],
+                              [("thigh", "UpperLeg_{s}"), ("shin", "LowerLeg_{s}"), ("foot", "Foot_{s}"),
+                               ("toe", "Toes_{s}")], sides=("L", "R")),
+    # A low-poly game character: a one-bone spine, no clavicles, joints named.
+    "game joints": lambda: humanoid("Pelvis", ["Spine"], ["Neck"], "Head",
+                                    [("upperarm", "Shoulder_{s}"), ("forearm", "Elbow_{s}"), ("hand", "Wrist_{s}")],
+                                    [("thigh", "Hip_{s}"), ("shin", "Knee_{s}"), ("foot", "Ankle_{s}"),
+                                     ("toe", "Toe_{s}")], sides=("L", "R")),
+    # Unreal's mannequin (UE5): twist bones and IK bones beside the chains.
+    "unreal": lambda: humanoid("pelvis", ["spine_01", "spine_02", "spine_03", "spine_04", "spine_05"],
+                               ["neck_01", "neck_02"], "head",
+                               [("clavicle", "clavicle_{s}"), ("upperarm", "upperarm_{s}"),
+                                ("forearm", "lowerarm_{s}"), ("hand", "hand_{s}")],
+                               [("thigh", "thigh_{s}"), ("shin", "calf_{s}"), ("foot", "foot_{s}"),
+                                ("toe", "ball_{s}")], sides=("l", "r"), above_hips=["root"],
+                               extra=[("upperarm_twist_01_{s}", "upperarm_{s}"), ("calf_twist_01_{s}", "calf_{s}"),
+                                      ("ik_foot_{s}", "root"), ("thumb_01_{s}", "hand_{s}")]),
+    # Character Creator: the hips above the pelvis the thighs hang from.
+    "character creator": lambda: humanoid("CC_Base_Hip", ["CC_Base_Waist", "CC_Base_Spine01", "CC_Base_Spine02"],
+                                          ["CC_Base_NeckTwist01", "CC_Base_NeckTwist02"], "CC_Base_Head",
+                                          [("clavicle", "CC_Base_{s}_Clavicle"), ("upperarm", "CC_Base_{s}_Upperarm"),
+                                           ("forearm", "CC_Base_{s}_Forearm"), ("hand", "CC_Base_{s}_Hand")],
+                                          [(None, "CC_Base_Pelvis{s}"), ("thigh", "CC_Base_{s}_Thigh"),
+                                           ("shin", "CC_Base_{s}_Calf"), ("foot", "CC_Base_{s}_Foot"),
+                                           ("toe", "CC_Base_{s}_ToeBase")], sides=("L", "R"),
+                                          above_hips=["CC_Base_BoneRoot"]),
+    # VRoid (VRM exported to glTF).
+    "vroid": lambda: humanoid("J_Bip_C_Hips", ["J_Bip_C_Spine", "J_Bip_C_Chest", "J_Bip_C_UpperChest"],
+                              ["J_Bip_C_Neck"], "J_Bip_C_Head",
+                              [("clavicle", "J_Bip_{s}_Shoulder"), ("upperarm", "J_Bip_{s}_UpperArm"),
+                               ("forearm", "J_Bip_{s}_LowerArm"), ("hand", "J_Bip_{s}_Hand")],
+                              [("thigh", "J_Bip_{s}_UpperLeg"), ("shin", "J_Bip_{s}_LowerLeg"),
+                               ("foot", "J_Bip_{s}_Foot"), ("toe", "J_Bip_{s}_ToeBase")], sides=("L", "R"),
+                              above_hips=["Root"]),
+    # 3ds Max Biped: the clavicles hang from the neck.
+    "biped": lambda: humanoid("Bip01 Pelvis", ["Bip01 Spine", "Bip01 Spine1", "Bip01 Spine2"], ["Bip01 Neck"],
+                              "Bip01 Head", [("clavicle", "Bip01 {s} Clavicle"), ("upperarm", "Bip01 {s} UpperArm"),
+                                             ("forearm", "Bip01 {s} Forearm"), ("hand", "Bip01 {s} Hand")],
+                              [("thigh", "Bip01 {s} Thigh"), ("shin", "Bip01 {s} Calf"), ("foot", "Bip01 {s} Foot"),
+                               ("toe", "Bip01 {s} Toe0")], sides=("L", "R"), above_hips=["Bip01"],
+                              arm_from="Bip01 Neck"),
+    # Daz Genesis: bend and twist halves of each limb bone.
+    "daz": lambda: humanoid("hip", ["abdomenLower", "abdomenUpper", "chestLower", "chestUpper"],
+                            ["neckLower", "neckUpper"], "head",
+                            [("clavicle", "{s}Collar"), ("upperarm", "{s}ShldrBend"), (None, "{s}ShldrTwist"),
+                             ("forearm", "{s}ForearmBend"), (None, "{s}ForearmTwist"), ("hand", "{s}Hand")],
+                            [(None, "pelvis{s}"), ("thigh", "{s}ThighBend"), (None, "{s}ThighTwist"),
+                             ("shin", "{s}Shin"), ("foot", "{s}Foot"), ("toe", "{s}Toe")], sides=("l", "r")),
+}
+
+
+@pytest.mark.parametrize("convention", list(TARGET_CONVENTIONS))
+def test_every_role_of_a_target_is_detected_for_the_rigs_users_bring(convention):
+    names, parents, expect = TARGET_CONVENTIONS[convention]()
+    found = retarget.detect_body_map(names, parents)
+    wrong = {role: (found.get(role), bone) for role, bone in expect.items() if found.get(role) != bone}
+    assert not wrong and set(found) == set(expect), (convention, wrong, set(found) ^ set(expect))
+    rest = np.stack([np.eye(4)] * len(names))
+    rest[:, :3, 3] = np.arange(len(names))[:, None] * [0.01, 0.02, 0.03]     # distinct heads
+    index = retarget.check_body_map(found, names, parents, rest)
+    neck = retarget.chain_between(parents, index["head"], index["chest"])
+    assert [names[i] for i in neck][-1] == expect["head"] and len(neck) >= 2, neck   # the neck lies between
