@@ -263,6 +263,10 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         """Arc length the path asks for now: the clock's (the frame about to play) or the character's."""
         return float(path.arclength_after(0.0, len(rows) * dt)) if follow_clock else s
 
+    def clock_at_end():
+        """True when the path's clock (follow_clock) has reached the end, or there is no clock."""
+        return not follow_clock or demand_s() >= path.length - 1e-9
+
     def make_future():
         future = future_trajectory(path, demand_s(), position, times, settings.trajectory_mode,
                                    settings.blend_range_s, on_clock=follow_clock)
@@ -273,9 +277,11 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
                                 times=np.array(future.times_s), positions=np.array(future.positions),
                                 tangent=np.array(tangents), facing=np.array(future.directions),
                                 **facing.details(future)))
-        if future.arrived and np.linalg.norm(path.position_at(path.length) - position) < settings.arrival_radius_m:
+        if future.arrived and clock_at_end() and \
+                np.linalg.norm(path.position_at(path.length) - position) < settings.arrival_radius_m:
             # Close enough: ask to stand where we are, facing on, rather than for the small
-            # shuffling steps that would bring the root onto the exact end point.
+            # shuffling steps that would bring the root onto the exact end point. On a
+            # clock only once the clock is there: a timing mark at the end is met on time.
             future.positions = np.tile(position, (len(times), 1))
             end = heading if settings.end_facing_rad is None else settings.end_facing_rad
             future.directions = np.tile([np.cos(end), np.sin(end)], (len(times), 1))
@@ -421,7 +427,8 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
                 break                                     # walked past the end: no stop to play
             facing_done = settings.end_facing_rad is None or \
                 abs(feat.wrap_angle(settings.end_facing_rad - heading)) < END_FACING_TOLERANCE_RAD
-            still_s = still_s + dt if near_end and facing_done and np.linalg.norm(velocity_world) < 0.25 else 0.0
+            settled = near_end and facing_done and clock_at_end() and np.linalg.norm(velocity_world) < 0.25
+            still_s = still_s + dt if settled else 0.0
             if still_s >= settings.settle_s or arrival_s >= settings.arrival_timeout_s:
                 arrived = bool(near_end)
                 end_reason = 'arrived' if arrived else 'arrival_timeout'

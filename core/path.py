@@ -204,14 +204,22 @@ def stop_taper(arclength, stops_m, accel_m_s2=ARRIVAL_DECEL_M_S2, floor_m_s=STOP
     """(N,) the fastest speed from which the character can stop at the next stop ahead,
     sqrt(2 a d) + floor, and can have reached since the last stop behind, sqrt(v0^2 + 2 a d)
     (it starts at v0 = start_m_s: a start from standing takes no longer than its first
-    step). stops_m: arc lengths (metres) of the start, the holds and the end."""
+    step). stops_m: arc lengths (metres) of the start, the holds and the end.
+
+    The last sample, where the path ends in a stop, gets a third of the speed of the one
+    before: the trapezoidal pace (cumulative_travel_time) then gives the last interval the
+    time of an even deceleration to rest, 2 ds / v, where the floor's pace would make it a
+    slow creep (about half a second per 5 cm sample, a timing mark at the end met early)."""
     stops = np.sort(np.asarray(stops_m, dtype=np.float64))
     s = np.asarray(arclength, dtype=np.float64)
     ahead = stops[np.minimum(np.searchsorted(stops, s, side='right'), len(stops) - 1)]
     behind = stops[np.maximum(np.searchsorted(stops, s, side='right') - 1, 0)]
     stopping = np.sqrt(2.0 * accel_m_s2 * np.maximum(ahead - s, 0.0)) + floor_m_s
     starting = np.sqrt(start_m_s ** 2 + 2.0 * accel_m_s2 * np.maximum(s - behind, 0.0))
-    return np.minimum(stopping, starting)
+    taper = np.minimum(stopping, starting)
+    if len(s) > 1 and s[-1] >= stops[-1] - 1e-9:
+        taper[-1] = max(taper[-2] / 3.0, floor_m_s)
+    return taper
 
 
 def with_holds(arclength, speed, hold_index):

@@ -67,3 +67,55 @@ def test_a_pause_drawn_into_the_stroke_stands_and_its_joins_do_not_pop(addon, wo
     accel = addon.core.metrics.max_joint_acceleration(join, db.roles["hips"], FPS)
     assert accel <= goals.MAX_JOINT_ACCELERATION_M_S2, accel
     assert result.simulation.arrived
+
+
+def straight(addon, world, length_m):
+    """An untimed straight path of length_m in front of the character (no marks)."""
+    x = np.linspace(0.0, length_m, int(length_m * 20) + 1)
+    return drawn(addon, world, np.c_[x, np.zeros_like(x)], None)
+
+
+def add_marks(ob, marks):
+    """Marks through the operator (at a distance), then their settings: [(distance, {prop: value})]."""
+    for distance, values in marks:
+        assert bpy.ops.motion_matching.add_mark(distance=distance) == {'FINISHED'}
+        mark = next(m for m in ob.motion_matching_marks if abs(m.distance - distance) < 1e-6)
+        for name, value in values.items():
+            setattr(mark, name, value)
+
+
+@pytest.fixture
+def constant_speed(world):
+    settings = bpy.context.scene.motion_matching
+    settings.speed_mode = 'CONSTANT'
+    yield
+    settings.speed_mode = 'DRAWN'
+
+
+END_MARK_FRAME = 260
+ARRIVAL_FRAMES = 2.0           # the directing issue's tolerances for a timing mark
+ARRIVAL_M = 0.2
+
+
+def test_a_timing_mark_at_the_path_end_is_met_on_time(addon, world, constant_speed):
+    """A 16 m walk with a timing mark at its end at frame 260: the character comes to a
+    stand at the mark's point at that frame (within 2 frames and 20 cm), not before."""
+    _, db, _ = world
+    ob = straight(addon, world, 16.0)
+    add_marks(ob, [(16.0, dict(frame=END_MARK_FRAME))])
+    heads, result = bake_read_back(addon, world)
+    hips = heads[:, db.roles["hips"], :2]
+    start = bpy.context.scene.motion_matching.frame_start
+    end = result.path.position_at(result.path.length)
+    # the final stand: the last run of still frames, from where it begins
+    moving = np.flatnonzero(np.linalg.norm(np.gradient(hips, axis=0), axis=1) * FPS >= bench_directing.STILL_M_S)
+    stands_at = start + int(moving[-1]) + 1
+    assert abs(stands_at - END_MARK_FRAME) <= ARRIVAL_FRAMES, stands_at
+    at_mark = hips[END_MARK_FRAME - start]
+    assert np.linalg.norm(at_mark - end) <= ARRIVAL_M, np.linalg.norm(at_mark - end)
+    # the matched root, as the directing tests measure a timing mark
+    sim = result.simulation
+    marks = addon.bridge.request.from_scene(bpy.context.scene).marks
+    [(late_frames, off_m)] = addon.core.marks.arrival_errors(sim.path_s, db.fps, marks, start, FPS,
+                                                             sim.root_position, result.path)
+    assert abs(late_frames) <= ARRIVAL_FRAMES and off_m <= ARRIVAL_M, (late_frames, off_m)
