@@ -213,3 +213,103 @@ def read_back(ob, action, bone_names, toe_bones):
     mw = np.array(ob.matrix_world)
     heads, tips = np.array(heads), np.array(tips)
     return heads @ mw[:3, :3].T + mw[:3, 3], tips @ mw[:3, :3].T + mw[:3, 3]
+
+
+
+def as_other_tools_import(ob, rotation_x_deg=90.0, scale=0.01):
+    """Put armature `ob` and its child meshes into the convention FBX files from other tools
+    (Mixamo, Maya, Unity) import with (BLENDER_NOTES 7.3): the armature object carries
+    M = Rx(rotation_x_deg) . S(scale) times its matrix, its data the inverse, so the world
+    pose is unchanged (bones in centimetres, Y up, for the defaults); each child mesh holds
+    its vertices in the armature's space, its object at the armature's matrix. Returns M."""
+    import math
+    from mathutils import Matrix
+    m = Matrix.Rotation(math.radians(rotation_x_deg), 4, 'X') @ Matrix.Scale(scale, 4)
+    meshes = [(child, child.matrix_world.copy()) for child in ob.children if child.type == 'MESH']
+    ob.data.transform(m.inverted())
+    ob.matrix_world = m @ ob.matrix_world
+    for child, world in meshes:
+        child.data.transform(ob.matrix_world.inverted() @ world)
+        child.matrix_parent_inverse.identity()
+        child.matrix_basis.identity()
+        child.data.update_tag()
+    # The pose is evaluated again from the new rest (data.transform alone leaves it stale).
+    ob.data.update_tag()
+    ob.update_tag(refresh={'OBJECT', 'DATA'})
+    bpy.context.view_layer.update()
+    return m
+
+
+def add_skinned_body(rig, bones, radius_m=0.05, name=None):
+    """A simple body mesh skinned to armature `rig`: one box per bone of `bones` around its
+    rest head-to-tail segment (radius_m wide, in world metres), weighted to that bone alone;
+    the foot and toe boxes reach down to the floor under the rest pose (z = 0), like soles.
+    Parented to the rig with an Armature modifier; returns the mesh object."""
+    mw = np.array(rig.matrix_world)
+    inv = np.linalg.inv(mw)
+    verts, faces, groups = [], [], []
+    box = [(0, 1, 2, 3), (4, 7, 6, 5), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0)]
+    for bone in bones:
+        b = rig.data.bones[bone]
+        head, tail = (mw[:3, :3] @ np.array(v) + mw[:3, 3] for v in (b.head_local, b.tail_local))
+        pad = np.full(3, radius_m)
+        if any(k in bone.lower() for k in ("foot", "toe", "ankle", "ball")):
+            pad[:2] = 0.25 * radius_m     # a sole no longer than the foot (it turns about the toe tip)
+        lo, hi = np.minimum(head, tail) - pad, np.maximum(head, tail) + pad
+        if any(k in bone.lower() for k in ("foot", "toe", "ankle", "ball")):
+            lo[2] = 0.0
+        corners = np.array([[x, y, z] for z in (lo[2], hi[2]) for x, y in
+                            ((lo[0], lo[1]), (hi[0], lo[1]), (hi[0], hi[1]), (lo[0], hi[1]))])
+        base = len(verts)
+        verts.extend((corners @ inv[:3, :3].T + inv[:3, 3]).tolist())
+        faces.extend([tuple(base + i for i in f) for f in box])
+        groups.append((bone, list(range(base, base + 8))))
+    mesh = bpy.data.meshes.new(name or f"{rig.name}_Body")
+    mesh.from_pydata(verts, [], faces)
+    ob = bpy.data.objects.new(mesh.name, mesh)
+    for coll in rig.users_collection:
+        coll.objects.link(ob)
+    ob.parent = rig
+    ob.matrix_parent_inverse.identity()
+    ob.matrix_basis.identity()
+    for bone, index in groups:
+        ob.vertex_groups.new(name=bone).add(index, 1.0, 'REPLACE')
+    ob.modifiers.new("Armature", 'ARMATURE').object = rig
+    bpy.context.view_layer.update()
+    return ob
+
+
+def key_rest_pose(rig, frames=(1, 2), name=None):
+    """An action holding the rest pose on every bone at `frames` (the T-pose action an FBX
+    import from Mixamo puts on its armature); returns it."""
+    rig.animation_data_create()
+    action = bpy.data.actions.new(name or f"{rig.name}|TPose")
+    rig.animation_data.action = action
+    for pb in rig.pose.bones:
+        pb.rotation_mode = 'QUATERNION'
+        pb.location, pb.rotation_quaternion = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
+        for frame in frames:
+            pb.keyframe_insert("location", frame=frame)
+            pb.keyframe_insert("rotation_quaternion", frame=frame)
+    return action
+
+
+def read_back_mesh_lowest(mesh_ob, frames):
+    """(F,) world height (m) of the evaluated mesh's lowest vertex at each frame (modifiers
+    applied: what the user sees), read with frame_set."""
+    scene = bpy.context.scene
+    saved = scene.frame_current
+    out = []
+    try:
+        for f in frames:
+            scene.frame_set(int(f))
+            evaluated = mesh_ob.evaluated_get(bpy.context.evaluated_depsgraph_get())
+            mesh = evaluated.to_mesh()
+            co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+            mesh.vertices.foreach_get("co", co)
+            mw = np.array(evaluated.matrix_world)
+            out.append(float(np.min(co.reshape(-1, 3) @ mw[2, :3] + mw[2, 3])))
+            evaluated.to_mesh_clear()
+    finally:
+        scene.frame_set(saved)
+    return np.array(out)

@@ -57,9 +57,14 @@ def inverse(skeleton, global_rot, root_position, local_rest=None):
     return rotations, root_location
 
 
+def world_scale(matrix_world):
+    """The uniform scale (float) of an object's world matrix (4, 4)."""
+    return float(np.cbrt(np.linalg.det(np.asarray(matrix_world, dtype=np.float64)[:3, :3])))
+
+
 def to_world(matrix_world, global_rot, global_pos):
     """Apply an object's world matrix (4, 4) (rotation and translation, uniform scale)."""
     m = np.asarray(matrix_world, dtype=np.float64)
-    scale = np.cbrt(np.linalg.det(m[:3, :3]))
+    scale = world_scale(m)
     rot = quat.from_matrix(m[:3, :3] / scale)
     return quat.mul(rot, global_rot), global_pos @ m[:3, :3].T + m[:3, 3]

@@ -203,6 +203,9 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     # World space, so that the floor is z = floor_z whatever the rig's object transform;
     # local rotations only depend on rotations relative to the parent, unchanged by it.
     grot, gpos = fk.to_world(matrix_world, *fk.forward(skeleton, rotations, baked.root_location, local_rest))
+    # Toe tips of world poses: the bone lengths in world metres (an FBX import's bones are
+    # in centimetres under an object scale of 0.01).
+    skeleton = skeleton.scaled(fk.world_scale(matrix_world))
     contacts = db.contacts[baked.rows]
     dt = 1.0 / baked.fps
     # Toe heights from the data, on one floor for every clip (planted_height_offsets).

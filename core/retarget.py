@@ -679,7 +679,7 @@ class Retargeter:
 
     def toe_tips(self, baked):
         """World toe tips (T, 2, 3) (left, right) of a BakedMotion on self.skeleton."""
-        tips = self.skeleton.tails(baked.world_rotations, baked.world_positions)
+        tips = self.skeleton.scaled(self.object_scale).tails(baked.world_rotations, baked.world_positions)
         return tips[:, [self.reduced_roles["left_toe"], self.reduced_roles["right_toe"]]]
 
 

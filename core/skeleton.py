@@ -46,6 +46,12 @@ class Skeleton:
     def index(self, name):
         return self.names.index(name)
 
+    def scaled(self, factor):
+        """This skeleton with its bone lengths times `factor` (float): an armature's bones in
+        world metres under an object scale, for the tails of world-space poses."""
+        from dataclasses import replace
+        return self if self.lengths is None or factor == 1.0 else replace(self, lengths=self.lengths * factor)
+
     def tails(self, global_rot, global_pos):
         """(..., B, 3) bone tails: each head plus its length along the bone's y axis."""
         from . import quat
