@@ -459,3 +459,13 @@ def test_every_role_of_a_target_is_detected_for_the_rigs_users_bring(convention)
     index = retarget.check_body_map(found, names, parents, rest)
     neck = retarget.chain_between(parents, index["head"], index["chest"])
     assert [names[i] for i in neck][-1] == expect["head"] and len(neck) >= 2, neck   # the neck lies between
+
+
+def test_a_rigify_bone_map_takes_deformation_bones_as_the_controls_that_drive_them():
+    names = list(retarget.RIGIFY_CONTROL_PARENTS)
+    parents = np.array([names.index(p) if p else -1 for p in retarget.RIGIFY_CONTROL_PARENTS.values()])
+    found = retarget.detect_body_map(names, parents, {"left_thigh": "DEF-thigh.L.001", "right_hand": "ORG-hand.R",
+                                                      "chest": "DEF-spine.003", "hips": "torso"})
+    assert found == retarget.RIGIFY_CONTROLS
+    with pytest.raises(retarget.RetargetError, match="Rigify rig.*'thigh_fk.L'.*DEF- or ORG-.*Bone Map"):
+        retarget.detect_body_map(names, parents, {"left_thigh": "MCH-thigh_ik.L"})
