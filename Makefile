@@ -108,6 +108,7 @@ wheels: venv
 bench: venv
 	$(PY) benchmarks/run_all.py --output out/bench
 	$(PY) benchmarks/bench_retarget.py --output out/bench
+	$(PY) benchmarks/bench_real_assets.py --output out/bench
 
 clean:
 	rm -rf dist out .pytest_cache

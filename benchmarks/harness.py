@@ -313,3 +313,43 @@ def read_back_mesh_lowest(mesh_ob, frames):
     finally:
         scene.frame_set(saved)
     return np.array(out)
+
+
+META_BODY_BONES = ("spine", "spine.001", "spine.002", "spine.003", "spine.004", "spine.005", "spine.006",
+                   "shoulder.L", "shoulder.R", "upper_arm.L", "upper_arm.R", "forearm.L", "forearm.R",
+                   "hand.L", "hand.R", "thigh.L", "thigh.R", "shin.L", "shin.R", "foot.L", "foot.R",
+                   "toe.L", "toe.R")
+
+
+def make_metarig_character(name="MetaCharacter"):
+    """Blender's Human meta-rig (Rigify) as a character: a box body skinned to its bones
+    (add_skinned_body) and the rest pose keyed as an imported T-pose action; returns
+    (rig, body mesh)."""
+    bpy.ops.preferences.addon_enable(module='rigify')
+    bpy.ops.object.select_all(action='DESELECT')
+    bpy.ops.object.armature_human_metarig_add()
+    rig = bpy.context.object
+    rig.name = name
+    body = add_skinned_body(rig, META_BODY_BONES, radius_m=0.04)
+    key_rest_pose(rig)
+    return rig, body
+
+
+def gltf_round_trip(rig, body, folder):
+    """`rig` and its skinned `body` exported to glTF binary in `folder` and imported back
+    (glTF's bone orientations and guessed bone tails, Y up converted by the importer); the
+    originals removed; returns (rig, body) as imported."""
+    bpy.ops.object.select_all(action='DESELECT')
+    rig.select_set(True)
+    body.select_set(True)
+    path = os.path.join(str(folder), f"{rig.name}.glb")
+    bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_animations=False, export_skins=True)
+    before = set(bpy.data.objects)
+    bpy.ops.import_scene.gltf(filepath=path)
+    new = [ob for ob in bpy.data.objects if ob not in before]
+    for ob in (rig, body):
+        bpy.data.objects.remove(ob)
+    rig = next(ob for ob in new if ob.type == 'ARMATURE')
+    body = next(ob for ob in new if ob.type == 'MESH' and any(m.type == 'ARMATURE' for m in ob.modifiers))
+    bpy.context.view_layer.update()
+    return rig, body

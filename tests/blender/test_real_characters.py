@@ -26,8 +26,6 @@ LEG_REGIONS = ("thigh", "shin", "foot", "toe", "upleg", "leg", "ankle")
 _META_JUDGED = ["spine", "spine.003", "spine.006", "thigh.L", "thigh.R", "shin.L", "shin.R", "foot.L", "foot.R",
                 "upper_arm.L", "upper_arm.R"]
 _META_TOES = ["toe.L", "toe.R"]
-_META_BODY = _META_JUDGED + ["spine.001", "spine.002", "spine.004", "spine.005", "toe.L", "toe.R",
-                             "forearm.L", "forearm.R", "hand.L", "hand.R", "shoulder.L", "shoulder.R"]
 
 
 @pytest.fixture(scope="module")
@@ -46,12 +44,7 @@ def _capture_rig(db, name):
 
 
 def _metarig(db, name):
-    bpy.ops.object.select_all(action='DESELECT')
-    bpy.ops.object.armature_human_metarig_add()
-    ob = bpy.context.object
-    ob.name = name
-    body = harness.add_skinned_body(ob, _META_BODY, radius_m=0.04)
-    harness.key_rest_pose(ob)
+    ob, body = harness.make_metarig_character(name)
     return ob, _META_JUDGED, _META_TOES, "spine", body
 
 
@@ -125,25 +118,6 @@ def _under_empty(ob, m):
     return empty
 
 
-def _gltf_round_trip(ob, body, tmp_path):
-    """The rig and its mesh exported to glTF binary and imported back (glTF's bone
-    orientations, Y-up converted by the importer); returns (rig, mesh) as imported."""
-    bpy.ops.object.select_all(action='DESELECT')
-    ob.select_set(True)
-    body.select_set(True)
-    path = str(tmp_path / f"{ob.name}.glb")
-    bpy.ops.export_scene.gltf(filepath=path, use_selection=True, export_animations=False, export_skins=True)
-    before = set(bpy.data.objects)
-    bpy.ops.import_scene.gltf(filepath=path)
-    new = [o for o in bpy.data.objects if o not in before]
-    rig = next(o for o in new if o.type == 'ARMATURE')
-    mesh = next(o for o in new if o.type == 'MESH' and any(m.type == 'ARMATURE' for m in o.modifiers))
-    for o in (ob, body):
-        bpy.data.objects.remove(o)
-    bpy.context.view_layer.update()
-    return rig, mesh
-
-
 def _prepare(kind, how, db, tmp_path):
     name = f"{kind}_{how}"
     ob, judged, toes, hips, body = RIGS[kind](db, name)
@@ -163,7 +137,7 @@ def _prepare(kind, how, db, tmp_path):
     elif how == "empty":
         _under_empty(ob, Matrix.Rotation(math.radians(90.0), 4, 'X') @ Matrix.Scale(0.01, 4))
     elif how == "gltf":
-        ob, body = _gltf_round_trip(ob, body, tmp_path)
+        ob, body = harness.gltf_round_trip(ob, body, tmp_path)
     return ob, judged, toes, hips, body
 
 
