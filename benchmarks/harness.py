@@ -221,11 +221,25 @@ def as_other_tools_import(ob, rotation_x_deg=90.0, scale=0.01):
     (Mixamo, Maya, Unity) import with (BLENDER_NOTES 7.3): the armature object carries
     M = Rx(rotation_x_deg) . S(scale) times its matrix, its data the inverse, so the world
     pose is unchanged (bones in centimetres, Y up, for the defaults); each child mesh holds
-    its vertices in the armature's space, its object at the armature's matrix. Returns M."""
+    its vertices in the armature's space, its object at the armature's matrix; the bones'
+    location keys of its action in the new units (a clip's root motion in centimetres).
+    Returns M."""
     import math
     from mathutils import Matrix
     m = Matrix.Rotation(math.radians(rotation_x_deg), 4, 'X') @ Matrix.Scale(scale, 4)
     meshes = [(child, child.matrix_world.copy()) for child in ob.children if child.type == 'MESH']
+    action = ob.animation_data.action if ob.animation_data else None
+    for layer in action.layers if action is not None else ():
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                for fc in bag.fcurves:
+                    if fc.data_path.endswith(".location"):
+                        # A bone's location is along its own rest axes (unit length): only its units change.
+                        for key in fc.keyframe_points:
+                            key.co[1] /= scale
+                            key.handle_left[1] /= scale
+                            key.handle_right[1] /= scale
+                        fc.update()
     ob.data.transform(m.inverted())
     ob.matrix_world = m @ ob.matrix_world
     for child, world in meshes:

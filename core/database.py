@@ -7,7 +7,7 @@ Arrays in, arrays out: the Blender bridge supplies `ClipData` read from armature
 import hashlib
 import os
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -181,6 +181,30 @@ def root_world_positions(clip):
     local = rest_pos[0] + quat.mul_vec(np.broadcast_to(rest_rot[0], (frames, 4)), clip.root_location)
     m = np.asarray(clip.matrix_world, dtype=np.float64)
     return local @ m[:3, :3].T + m[:3, 3]
+
+
+def in_world(clip):
+    """`clip` with its armature's object transform folded into its skeleton: rest matrices,
+    bone lengths and root motion in world metres and axes, matrix_world the identity. A
+    clip as other tools' FBX files import it (the object rotated 90 deg about X at scale
+    0.01, bones and root motion in centimetres, Y up) then builds the features, mirror
+    plane, toe heights and rest pose of the same clip with its transforms applied. Pose-bone
+    rotations are relative to the rest and stay as they are. `clip` itself when its matrix
+    is the identity."""
+    m = np.asarray(clip.matrix_world, dtype=np.float64)
+    if np.allclose(m, np.eye(4), atol=1e-12):
+        return clip
+    scale = fk.world_scale(m)
+    turn = m[:3, :3] / scale
+    skeleton = clip.skeleton
+    rest = skeleton.rest.copy()
+    rest[:, :3, :3] = turn @ skeleton.rest[:, :3, :3]
+    rest[:, :3, 3] = skeleton.rest[:, :3, 3] @ m[:3, :3].T + m[:3, 3]
+    lengths = None if skeleton.lengths is None else skeleton.lengths * scale
+    world = Skeleton(list(skeleton.names), np.asarray(skeleton.parents), rest, lengths)
+    # The root's location is along its rest axes, which turn with it: only its units change.
+    return replace(clip, skeleton=world, root_location=np.asarray(clip.root_location) * scale,
+                   matrix_world=np.eye(4))
 
 
 def check_clip_motion(clip, fps, mirror):
@@ -403,6 +427,7 @@ def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progr
 def _build(clips, fps, mirror, weights, role_overrides, progress):
     if not clips:
         raise DatabaseError("No clips to build from: import BVH motion or select armatures with actions")
+    clips = [in_world(clip) for clip in clips]        # metres and world axes whatever the object transform
     for clip in clips:
         check_clip_motion(clip, fps, mirror)
     check_total_size(clips, fps, mirror)

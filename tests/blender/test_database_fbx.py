@@ -85,3 +85,34 @@ def test_clips_of_another_hierarchy_keep_the_clear_error(addon, scene, tmp_path)
     with pytest.raises(RuntimeError, match="another skeleton"):
         bpy.ops.motion_matching.build_database()
     assert scene_snapshot() == before
+
+
+def _built_features(addon, convention):
+    """(features (N, D), root velocity (N, 3), toe heights (N, 2), contacts (N, 2)) of a
+    database of CLIPS, each clip as imported from BVH or, with `convention`, as another
+    tool's FBX file imports it (harness.as_other_tools_import: Rx(90 deg) . S(0.01) on the
+    object, bones and root motion in centimetres)."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    for name in CLIPS:
+        bpy.ops.motion_matching.import_mocap(filepath=str(ACCAD_DIR / name))
+    if convention:
+        for ob in addon.bridge.mocap.database_collection(bpy.context.scene).objects:
+            harness.as_other_tools_import(ob)
+    bpy.ops.object.select_all(action='DESELECT')
+    bpy.ops.motion_matching.build_database()
+    db = harness.database(addon)
+    return db.features.copy(), db.root_velocity.copy(), db.toe_height.copy(), db.contacts.copy()
+
+
+def test_clips_imported_rotated_and_scaled_give_the_features_of_the_clips_applied(addon, scene):
+    """Clips as Mixamo, Maya or Unity FBX files import (rotated 90 deg about X, scale 0.01):
+    the database's features, root motion, toe heights and contacts are the same, in metres
+    and world axes, as those of the same clips as they stand in the world."""
+    plain = _built_features(addon, convention=False)
+    converted = _built_features(addon, convention=True)
+    for a, b in zip(plain, converted):
+        assert a.shape == b.shape
+    assert np.abs(plain[0] - converted[0]).max() < 1e-3, np.abs(plain[0] - converted[0]).max()
+    assert np.abs(plain[1] - converted[1]).max() < 1e-3
+    assert np.abs(plain[2] - converted[2]).max() < 1e-3, np.abs(plain[2] - converted[2]).max()
+    assert np.mean(plain[3] == converted[3]) > 0.99
