@@ -316,12 +316,16 @@ class MarkFacing:
         self.inner.update(position, heading, velocity_world, dt)
 
     def directions(self, future, position, heading):
+        travel = np.array(future.directions, dtype=np.float64)      # the trajectory's own (its tangent)
         directions = np.array(self.inner.directions(future, position, heading), dtype=np.float64)
         path_s = np.asarray(future.path_s, dtype=np.float64)
         t = self.clock_s + np.asarray(future.times_s, dtype=np.float64)
         for lo_m, hi_m, angle in self.turns:
+            # turned from the travel, not from the inner model's facing: the pace network
+            # continues the motion it sees, and walking backward it already predicts the
+            # half turn (turned again, the query asked to face forward: a stall)
             inside = (path_s >= lo_m) & (path_s < hi_m)
-            directions[inside] = rotated(directions[inside], angle)
+            directions[inside] = rotated(travel[inside], angle)
         for lo_m, hi_m, xy, track in self.targets:
             inside = (path_s >= lo_m) & (path_s < hi_m)
             goal = xy if track is None else track_xy_at(track, t[inside])

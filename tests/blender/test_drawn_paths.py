@@ -119,3 +119,28 @@ def test_a_timing_mark_at_the_path_end_is_met_on_time(addon, world, constant_spe
     [(late_frames, off_m)] = addon.core.marks.arrival_errors(sim.path_s, db.fps, marks, start, FPS,
                                                              sim.root_position, result.path)
     assert abs(late_frames) <= ARRIVAL_FRAMES and off_m <= ARRIVAL_M, (late_frames, off_m)
+
+
+MARK_AT_M = 3.0
+
+
+@pytest.mark.parametrize("mark", [dict(gait='BACKWARD'), dict(gait='SIDESTEP'), dict(facing_mode='TARGET')],
+                         ids=["backward", "sidestep", "target"])
+def test_gait_and_facing_marks_still_arrive(addon, world, facing, constant_speed, mark):
+    """A 12 m walk with one mark at 3 m: backward, sidestep, or facing an Empty 3 m to the
+    side, to the end. The clips can do each: the bake arrives at the path's end, and the
+    keyed hips stay on the path."""
+    target, db, _ = world
+    ob = straight(addon, world, 12.0)
+    car = bench_directing.car_beside(addon, harness, target, "Side Empty", along_m=MARK_AT_M, left_m=3.0) \
+        if mark.get('facing_mode') == 'TARGET' else None
+    try:
+        add_marks(ob, [(MARK_AT_M, dict(mark, facing_target=car) if car else mark)])
+        heads, result = bake_read_back(addon, world)
+    finally:
+        if car is not None:
+            bpy.data.objects.remove(car)
+    figures = result.figures
+    assert result.simulation.end_reason == 'arrived', (figures["end_reason"], figures["end_distance_m"])
+    assert figures["end_distance_m"] <= goals.END_DISTANCE_M, figures["end_distance_m"]
+    assert figures["path_error_max_m"] <= goals.PATH_ERROR_MAX_M, figures["path_error_max_m"]
