@@ -150,9 +150,11 @@ def path_as_baked(path_object, request, db=None, network=None):
     character = request.target.name if request.target is not None else None
     core_marks.check(request.marks, path.length, request.frame_start, request.scene_fps, character,
                      None if db is None else gait_tags(db))
+    gaits = [m.gait for m in request.marks]
     return core_marks.scheduled_path(path, request.marks, request.frame_start, request.scene_fps,
                                      limits or DEFAULT_SPEED_LIMITS_M_S,
-                                     None if db is None else gait_speeds(db, [m.gait for m in request.marks]))
+                                     None if db is None else gait_speeds(db, gaits),
+                                     None if db is None else core_marks.gait_speed_ranges(db, gaits))
 
 
 def gait_tags(db):

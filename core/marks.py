@@ -173,14 +173,17 @@ def cruise_speed(arclength, taper, duration_s):
     return hi
 
 
-def scheduled_path(path, marks, frame_start, scene_fps, speed_range_m_s, gait_speed_m_s=None):
+def scheduled_path(path, marks, frame_start, scene_fps, speed_range_m_s, gait_speed_m_s=None,
+                   gait_speed_range_m_s=None):
     """The Path re-timed to meet `marks` (see the module docstring).
 
     path: the core Path with its speeds (drawn or constant, clamped, paced; no arrival
     taper needed: the schedule tapers into the end itself). speed_range_m_s: (slowest,
-    fastest) the clips cover. gait_speed_m_s: gait -> typical speed (m/s) in the database.
-    Raises MarkError when a timing needs a cruise speed outside speed_range_m_s, or the
-    holds before a timing mark leave no time to walk."""
+    fastest) the clips cover. gait_speed_m_s: gait -> typical speed (m/s) in the database;
+    gait_speed_range_m_s: gait -> (slowest, fastest) m/s its clips travel at
+    (gait_speed_ranges). Raises MarkError when a timing needs a cruise speed outside
+    speed_range_m_s, or one a gait mark's clips cannot travel at on its stretch
+    (check_gait_speeds), or the holds before a timing mark leave no time to walk."""
     marks = along_path(marks)
     s = path.arclength
     # the holds: the marks' and the drawing's pauses (core.path), stops of the schedule alike
@@ -210,10 +213,71 @@ def scheduled_path(path, marks, frame_start, scene_fps, speed_range_m_s, gait_sp
                             + ("give it a later frame" if needs > hi_m_s else
                                "give it an earlier frame or add a hold before it"))
         speed[piece] = np.minimum(cruise, taper[piece])
+        check_gait_speeds(path, marks, speed, piece, m, gait_speed_range_m_s or {})
         start_i, start_t = end_i, mark_time_s(m, frame_start, scene_fps)
     speed = with_holds(s, speed, hold_index)
     return Path(points=path.points, arclength=s, speed=speed, timed=path.timed, length=path.length,
                 pauses=path.pauses)
+
+
+GAIT_SPEED_PERCENTILES = (5.0, 95.0)   # a gait's clips travel at the speeds between these percentiles of theirs
+GAIT_SPEED_MARGIN = 0.15               # a schedule this fraction beyond them is still met (the pull toward the path)
+
+
+def gait_travel_speeds(db, gait):
+    """(n,) m/s: the root speeds of the candidate frames of core.database.Database `db` that
+    travel in `gait` (a mark's): for 'WALK' and 'RUN' the frames of that gait label at a
+    speed that asks for it (a run's start and stop frames are not its pace), for another
+    the moving frames of the clips with its tag (gait_tag)."""
+    from . import gait as gaits
+    speed = np.linalg.norm(db.root_velocity, axis=1)
+    labels = {'WALK': gaits.WALK, 'RUN': gaits.RUN}
+    if gait in labels:
+        frames = db.candidate & (db.gait == labels[gait]) & (gaits.desired_gait(speed) == labels[gait])
+    else:
+        frames = db.candidate & gaits.rows_with_tag(db.clip_tags, db.clip_index, gait_tag(gait)) & \
+            (speed >= gaits.STAND_BELOW_M_S)
+    return speed[frames]
+
+
+def gait_speed_ranges(db, gaits, percentiles=GAIT_SPEED_PERCENTILES):
+    """gait -> (slowest, fastest) m/s its clips travel at (gait_travel_speeds, between the
+    percentiles), for each gait in `gaits` other than 'AUTO' that has such frames."""
+    out = {}
+    for gait in set(gaits) - {'AUTO'}:
+        speeds = gait_travel_speeds(db, gait)
+        if len(speeds):
+            out[gait] = tuple(float(v) for v in np.percentile(speeds, percentiles))
+    return out
+
+
+def check_gait_speeds(path, marks, speed, piece, timing, ranges, margin=GAIT_SPEED_MARGIN):
+    """MarkError when the schedule `speed` (N,) m/s on the samples `piece` (a slice: the
+    stretch before timing mark `timing`) asks a gait mark's stretch for a speed its clips
+    cannot travel at: faster than its range (ranges: gait -> (slowest, fastest) m/s), by
+    more than `margin`, or (where the timing alone makes it slow) slower."""
+    s = path.arclength[piece]
+    v = speed[piece]
+    ordered = along_path(marks)
+    ends = [m.distance_m for m in ordered[1:]] + [path.length]
+    for mark, end in zip(ordered, ends):
+        if mark.gait not in ranges:
+            continue
+        inside = (s > mark.distance_m + 1e-9) & (s < end - 1e-9)      # its ends belong to the stretches beside
+        if not np.any(inside):
+            continue
+        slowest, fastest = ranges[mark.gait]
+        needs = float(np.max(v[inside]))
+        if needs > fastest * (1.0 + margin):
+            advice = f"give mark {timing.number} a later frame" if timing is not mark else "give it a later frame"
+        elif needs < slowest * (1.0 - margin):
+            advice = f"give mark {timing.number} an earlier frame" if timing is not mark else \
+                "give it an earlier frame"
+        else:
+            continue
+        raise MarkError(f"Mark {mark.number} asks for gait '{mark.gait}' from {mark.distance_m:.1f} m, but the timing "
+                        f"of mark {timing.number} (frame {timing.frame}) needs {needs:.1f} m/s there; the clips of that "
+                        f"gait travel at {slowest:.1f}-{fastest:.1f} m/s: {advice}, or pick another gait")
 
 
 def arrival_errors(path_s, fps, marks, frame_start, scene_fps, positions_xy=None, path=None):

@@ -144,3 +144,16 @@ def test_gait_and_facing_marks_still_arrive(addon, world, facing, constant_speed
     assert result.simulation.end_reason == 'arrived', (figures["end_reason"], figures["end_distance_m"])
     assert figures["end_distance_m"] <= goals.END_DISTANCE_M, figures["end_distance_m"]
     assert figures["path_error_max_m"] <= goals.PATH_ERROR_MAX_M, figures["path_error_max_m"]
+
+
+def test_a_gait_its_clips_cannot_travel_at_is_refused_before_the_bake(addon, world, constant_speed):
+    """A sidestep from 3 m whose timing at the end of a 12 m path (7 s) asks for over
+    2 m/s (the sidestep clips go up to 1.7 m/s): refused with the reason, nothing baked."""
+    ob = straight(addon, world, 12.0)
+    add_marks(ob, [(MARK_AT_M, dict(gait='SIDESTEP')), (12.0, dict(frame=1 + 7 * FPS))])
+    actions = len(bpy.data.actions)
+    with pytest.raises(RuntimeError, match=r"Mark 1 asks for gait 'SIDESTEP' from 3\.0 m, but the timing of mark 2 "
+                                           r"\(frame 211\) needs \d\.\d m/s there; the clips of that gait travel at "
+                                           r"0\.\d-1\.\d m/s: give mark 2 a later frame, or pick another gait"):
+        bpy.ops.motion_matching.bake()
+    assert len(bpy.data.actions) == actions

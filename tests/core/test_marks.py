@@ -67,6 +67,23 @@ def test_a_timing_the_clips_cannot_meet_says_the_speed_it_needs():
         M.scheduled_path(path, (mark(1, 3.0, frame=1 + 24 * 30),), 1, FPS, RANGE)
 
 
+def test_a_timing_a_gait_mark_s_clips_cannot_travel_at_is_refused():
+    """A sidestep stretch (its clips 0.6-1.7 m/s) that a timing mark makes 2+ m/s, or
+    0.4 m/s; the same timing on a walk is met."""
+    path = straight()
+    ranges = {'SIDESTEP': (0.6, 1.7)}
+    fast = (mark(1, 3.0, gait='SIDESTEP'), mark(2, 12.0, frame=1 + int(7 * FPS)))
+    with pytest.raises(M.MarkError, match=r"Mark 1 asks for gait 'SIDESTEP' from 3\.0 m, but the timing of mark 2 "
+                                          r"\(frame 169\) needs 2\.\d m/s there; the clips of that gait travel at "
+                                          r"0\.6-1\.7 m/s: give mark 2 a later frame"):
+        M.scheduled_path(path, fast, 1, FPS, RANGE, None, ranges)
+    slow = (mark(1, 3.0, gait='SIDESTEP', frame=1 + int(2 * FPS)), mark(2, 6.0, frame=1 + int(9.5 * FPS)))
+    with pytest.raises(M.MarkError, match=r"needs 0\.4 m/s there.*give mark 2 an earlier frame"):
+        M.scheduled_path(path, slow, 1, FPS, RANGE, None, ranges)
+    walk = (mark(1, 3.0), mark(2, 12.0, frame=1 + int(7 * FPS)))
+    assert M.scheduled_path(path, walk, 1, FPS, RANGE, None, ranges).time_at(12.0) == pytest.approx(7.0, abs=0.05)
+
+
 @pytest.mark.parametrize("marks, words", [
     ((mark(1, 3.0, frame=100), mark(2, 6.0, frame=50)), "frame order"),
     ((mark(1, 3.0, frame=1),), "Frame Start"),
