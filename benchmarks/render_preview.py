@@ -2,9 +2,12 @@
 camera that follow the character, rendered headless (Workbench; Cycles CPU if Workbench
 cannot render here).
 
-The armature itself does not render, so each bone gets a simple mesh (a tapered stick
-from head to tail and a ball at the head, parented to the bone with parent_type 'BONE'),
-coloured by side; the ground is a 1 m checker, and the path a bevelled curve.
+A character with a skinned mesh (a mesh whose Armature modifier names the target) renders
+as that mesh, in its materials' colours. Otherwise, as the armature itself does not render,
+each bone gets a simple mesh (a tapered stick from head to tail and a ball at the head,
+parented to the bone with parent_type 'BONE'), coloured by side. The ground is a 1 m
+checker, and the path a bevelled curve. The side camera frames a character up to
+FRAMED_HEIGHT_M tall as it is, a taller one scaled to fit.
 """
 
 import math
@@ -19,6 +22,9 @@ JOINT_RADIUS_M = 0.036
 HEAD_RADIUS_M = 0.10
 COLOURS = {"left": (0.16, 0.38, 0.85, 1.0), "right": (0.85, 0.2, 0.16, 1.0), "centre": (0.82, 0.80, 0.74, 1.0)}
 MAX_PNG_BYTES = 300_000
+FRAMED_HEIGHT_M = 1.75        # the side camera's view (SIDE_VIEW_M high) fits this tall a character
+SIDE_VIEW_M = 2.6
+SIDE_AIM_M = 0.8              # ...aimed at this height
 
 
 def side_of(name):
@@ -74,9 +80,31 @@ def build_stick_figure(ob, collection):
         child.matrix_parent_inverse = Matrix.Identity(4)
         # A bone child sits at the bone's tail: move it back to the head.
         child.matrix_basis = Matrix.Translation((0.0, -length, 0.0))
-        child.color = COLOURS[side_of(bone.name)]
+        paint(child, COLOURS[side_of(bone.name)])
         made.append(child)
     return made
+
+
+def paint(ob, colour):
+    """Colour (RGBA) `ob` for Workbench's material colours: a material of its own."""
+    import bpy
+    ob.color = colour
+    material = bpy.data.materials.new(f"preview_{ob.name}")
+    material.diffuse_color = colour
+    ob.data.materials.append(material)
+
+
+def skinned_meshes(target, scene):
+    """The scene's renderable meshes deformed by armature `target` (its character's body)."""
+    return [ob for ob in scene.objects if ob.type == 'MESH' and not ob.hide_render and
+            any(m.type == 'ARMATURE' and m.object == target for m in ob.modifiers)]
+
+
+def character_height(target):
+    """World height (m) of armature `target`'s rest bones above their lowest point."""
+    mw = np.array(target.matrix_world)
+    ends = np.array([v for b in target.data.bones for v in (b.head_local, b.tail_local)]) @ mw[:3, :3].T
+    return float(np.ptp(ends[:, 2])) if len(ends) else FRAMED_HEIGHT_M
 
 
 def build_ground(collection, centre, half_size):
@@ -96,11 +124,11 @@ def build_ground(collection, centre, half_size):
     mesh = bpy.data.meshes.new("checker")
     mesh.from_pydata(verts, [], faces)
     checker = bpy.data.objects.new("checker", mesh)
-    checker.color = (0.62, 0.64, 0.66, 1.0)
+    paint(checker, (0.62, 0.64, 0.66, 1.0))
     plane_mesh = bpy.data.meshes.new("ground")
     plane_mesh.from_pydata([(x0, y0, 0), (x0 + n, y0, 0), (x0 + n, y0 + n, 0), (x0, y0 + n, 0)], [], [(0, 1, 2, 3)])
     plane = bpy.data.objects.new("ground", plane_mesh)
-    plane.color = (0.86, 0.87, 0.88, 1.0)
+    paint(plane, (0.86, 0.87, 0.88, 1.0))
     for o in (plane, checker):
         collection.objects.link(o)
     return [plane, checker]
@@ -120,7 +148,7 @@ def build_path_curve(collection, points_xy):
     co[:, 3] = 1.0
     spline.points.foreach_set("co", co.ravel())
     ob = bpy.data.objects.new("path_preview", curve)
-    ob.color = (0.95, 0.6, 0.1, 1.0)
+    paint(ob, (0.95, 0.6, 0.1, 1.0))
     collection.objects.link(ob)
     return ob
 
@@ -136,13 +164,14 @@ def make_camera(collection, name, ortho_scale):
     return ob
 
 
-def place_side(cam, hips, heading, distance=8.0, tilt_deg=12.0):
-    """From the character's right, slightly above: it walks to the right of the image."""
+def place_side(cam, hips, heading, aim_m=SIDE_AIM_M, distance=8.0, tilt_deg=12.0):
+    """From the character's right, slightly above, aimed at `aim_m` above the floor: it
+    walks to the right of the image."""
     from mathutils import Vector
     right = np.array([math.sin(heading), -math.cos(heading)])
-    target = Vector((hips[0], hips[1], 0.8))
+    target = Vector((hips[0], hips[1], aim_m))
     cam.location = Vector((hips[0] + distance * right[0], hips[1] + distance * right[1],
-                           0.8 + distance * math.tan(math.radians(tilt_deg))))
+                           aim_m + distance * math.tan(math.radians(tilt_deg))))
     cam.rotation_euler = (target - cam.location).to_track_quat('-Z', 'Y').to_euler()
 
 
@@ -169,7 +198,7 @@ def setup_render(scene, engine):
     if engine == 'BLENDER_WORKBENCH':
         shading = scene.display.shading
         shading.light = 'STUDIO'
-        shading.color_type = 'OBJECT'
+        shading.color_type = 'MATERIAL'
         shading.show_shadows = True
         shading.shadow_intensity = 0.35
         shading.show_cavity = False
@@ -224,13 +253,14 @@ def render_preview(target, data, out_dir, frame_start=1, columns=6, title="", en
     frames_dir.mkdir(parents=True, exist_ok=True)
     collection = bpy.data.collections.new("Preview")
     scene.collection.children.link(collection)
+    body = skinned_meshes(target, scene)
     hidden = []
     for ob in scene.objects:           # the GP path and anything else renders only as built here
-        if not ob.hide_render and ob.type not in {'ARMATURE'}:
+        if not ob.hide_render and ob.type not in {'ARMATURE'} and ob not in body:
             hidden.append(ob)
             ob.hide_render = True
     started = time.perf_counter()
-    built = build_stick_figure(target, collection)
+    built = [] if body else build_stick_figure(target, collection)
     pts = np.asarray(data["path_points"])
     centre = 0.5 * (pts.min(0) + pts.max(0))
     half = float(np.max(pts.max(0) - pts.min(0))) / 2 + 14.0
@@ -241,7 +271,8 @@ def render_preview(target, data, out_dir, frame_start=1, columns=6, title="", en
     sun.rotation_euler = (math.radians(40), math.radians(10), math.radians(30))
     collection.objects.link(sun)
     built.append(sun)
-    side = make_camera(collection, "preview_side", 2.6)
+    fit = max(1.0, character_height(target) / FRAMED_HEIGHT_M)
+    side = make_camera(collection, "preview_side", SIDE_VIEW_M * fit)
     top = make_camera(collection, "preview_top", 4.0)
     count = len(data["hips"])
     index = np.linspace(0, count - 1, columns + 2)[1:-1].round().astype(int)
@@ -258,7 +289,7 @@ def render_preview(target, data, out_dir, frame_start=1, columns=6, title="", en
             try:
                 setup_render(scene, engine)
                 side_paths = render_frames(scene, side, frames,
-                                           [lambda i=i: place_side(side, hips[i], travel[i]) for i in index],
+                                           [lambda i=i: place_side(side, hips[i], travel[i], SIDE_AIM_M * fit) for i in index],
                                            frames_dir, "side")
                 top_paths = render_frames(scene, top, frames,
                                           [lambda i=i: place_top(top, hips[i], travel[i]) for i in index],
@@ -284,7 +315,11 @@ def render_preview(target, data, out_dir, frame_start=1, columns=6, title="", en
                   'LIGHT': bpy.data.lights}
         for ob in built + [side, top]:
             block, store = ob.data, stores.get(ob.type)
+            materials = [m for m in getattr(block, "materials", ()) if m is not None]
             bpy.data.objects.remove(ob)
             if block is not None and store is not None and block.users == 0:
                 store.remove(block)
+            for material in materials:
+                if material.users == 0:
+                    bpy.data.materials.remove(material)
         bpy.data.collections.remove(collection)
