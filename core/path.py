@@ -147,7 +147,7 @@ def drawn_pauses(arclength, times, fraction=PAUSE_SPEED_FRACTION, min_pause_s=PA
     segments drawn slower than `fraction` of the stroke's median drawing speed lasting at
     least min_pause_s, placed at the run's middle; it lasts its time less the time its
     length takes at the median speed. Its segments are left untimed in the returned
-    times (repeated: _fill_untimed gives them the drawing pace)."""
+    times (their ends at one time: _fill_untimed gives them the drawing pace)."""
     ds, dt = np.diff(arclength), np.diff(times)
     timed = dt > 1e-6
     if not np.any(timed):
