@@ -114,36 +114,37 @@ def stand_at_path_start(ob, scene, path, db):
 # its data holding the inverse, so the world pose is the modelled one.
 FBX_ROTATION_X_DEG = 90.0
 FBX_OBJECT_SCALE = 0.01
-BODY_SEGMENTS = 12            # vertices around a body part
+BODY_SEGMENTS = 16            # vertices around a body part
 BODY_CAP_RINGS = 4            # rings of each rounded end, pole to equator
+BODY_RINGS_PER_SPAN = 3       # rings from one station of a part to the next
 HEEL_BEHIND_ANKLE = 0.4       # the heel's centre: this share of the way from the ankle to the heel bone
 # Body part colours (the viewport's Solid shading and the preview sheet show them):
 # the left limbs bluish, the right ones reddish, so which leg is forward reads at a glance.
 BODY_COLOURS = {"centre": (0.80, 0.76, 0.68, 1.0), "left": (0.30, 0.46, 0.80, 1.0),
                 "right": (0.80, 0.34, 0.27, 1.0)}
-# (bone, from, to, radius at from m, radius at to m, across scale, depth scale, across ref):
-# a rounded tapered tube weighted to `bone` alone; from/to are fractions along the bone
-# (0 head, 1 tail) or, for the feet, named points (see _foot_points); the cross-section is
-# scaled by `across` along the reference axis (made square to the part) and by `depth`
-# along the third axis. Sizes for Blender's Human meta-rig (1.98 m), in world metres.
+# (across scale, depth scale, across reference axis, stations): one smooth tube with rounded
+# ends through its stations (bone, at, radius m). `at` is a fraction along the bone (0 its
+# head, 1 its tail) or, for the feet, a named ground point (see _foot_points) with the tube
+# resting on the floor there. A station weighs its vertices to its bone; one at the head
+# of the next bone of a chain half to each (the joint bends smoothly). The cross-section
+# is scaled by `across` along the reference axis (made square to the tube) and by `depth`
+# along the third axis. A limb's bones are named without their side (thigh: thigh.L and
+# thigh.R). Sizes for Blender's Human meta-rig (1.98 m), in world metres.
 BODY_PARTS = (
-    ("spine", 0.0, 1.0, 0.150, 0.135, 1.0, 0.70, "X"),          # hips
-    ("spine.001", 0.0, 1.0, 0.135, 0.140, 1.0, 0.68, "X"),      # waist
-    ("spine.002", 0.0, 1.0, 0.150, 0.170, 1.0, 0.66, "X"),      # lower chest
-    ("spine.003", 0.0, 0.85, 0.170, 0.120, 1.0, 0.62, "X"),     # upper chest
-    ("spine.004", 0.0, 1.0, 0.055, 0.050, 1.0, 1.0, "X"),       # neck
-    ("spine.005", 0.0, 1.0, 0.050, 0.050, 1.0, 1.0, "X"),
-    ("spine.006", 0.42, 0.58, 0.105, 0.100, 0.88, 1.0, "X"),    # head
-    ("shoulder", 0.2, 1.0, 0.050, 0.060, 1.0, 1.0, "Z"),
-    ("upper_arm", 0.0, 1.0, 0.056, 0.045, 1.0, 1.0, "Z"),
-    ("forearm", 0.0, 1.0, 0.044, 0.034, 1.0, 1.0, "Z"),
-    ("hand", 0.0, 1.4, 0.034, 0.030, 0.55, 1.0, "Z"),           # a flat mitten
-    ("thigh", 0.0, 1.0, 0.085, 0.060, 1.0, 1.0, "X"),
-    ("shin", 0.0, 1.0, 0.058, 0.042, 1.0, 1.0, "X"),
-    ("foot", "heel", "ball", 0.042, 0.040, 1.0, 1.0, "X"),
+    (1.1, 0.72, "X", (("spine", 0.0, 0.150), ("spine", 0.5, 0.146), ("spine.001", 0.0, 0.136),    # torso
+                      ("spine.001", 0.5, 0.138), ("spine.002", 0.0, 0.150), ("spine.002", 0.5, 0.162),
+                      ("spine.003", 0.0, 0.168), ("spine.003", 0.55, 0.160), ("spine.003", 0.9, 0.105),
+                      ("spine.004", 0.0, 0.068), ("spine.005", 0.0, 0.060), ("spine.005", 1.0, 0.056))),
+    (0.88, 1.0, "X", (("spine.006", 0.42, 0.105), ("spine.006", 0.58, 0.100))),                    # head
+    (1.0, 1.0, "Z", (("shoulder", 0.45, 0.052), ("upper_arm", 0.0, 0.060), ("upper_arm", 0.5, 0.052),
+                     ("forearm", 0.0, 0.045), ("forearm", 0.5, 0.040), ("forearm", 1.0, 0.032))),  # arm
+    (0.55, 1.0, "Z", (("hand", 0.0, 0.036), ("hand", 1.4, 0.030))),                                 # a flat mitten
+    (1.0, 1.0, "X", (("thigh", 0.0, 0.085), ("thigh", 0.5, 0.076), ("shin", 0.0, 0.060),
+                     ("shin", 0.5, 0.052), ("shin", 1.0, 0.042))),                                  # leg
+    (1.0, 1.0, "X", (("foot", "heel", 0.042), ("foot", "ball", 0.040))),
     # the toes' rounded end is centred on the toe tip, the foot lock's pivot, its radius the
     # tip's height: however the foot rolls about a planted tip, the sole stays on the floor
-    ("toe", "ball", "tip", 0.017, 0.017, 1.8, 1.0, "X"),
+    (1.8, 1.0, "X", (("toe", "ball", 0.017), ("toe", "tip", 0.017))),
 )
 
 
@@ -183,15 +184,17 @@ def _skinned_body(rig, name):
     parented to it with an Armature modifier; one material per side."""
     world = np.array(rig.matrix_world)
     to_rig = np.linalg.inv(world)
-    verts, faces, groups, sides = [], [], {}, []
-    for part in BODY_PARTS:
-        for bone, start, end, radii, scales in _part_instances(rig, world, part):
+    verts, faces, weights, sides = [], [], [], []
+    for across, depth, ref, stations in BODY_PARTS:
+        for side in ([""] if stations[0][0] in rig.data.bones else [".L", ".R"]):
+            placed = [(bone + side, _station_point(rig, world, bone + side, at, radius), radius)
+                      for bone, at, radius in stations]
             base = len(verts)
-            ring_verts, ring_faces = _rounded_tube(start, end, radii, scales)
-            verts.extend(ring_verts)
-            faces.extend([tuple(base + i for i in f) for f in ring_faces])
-            groups.setdefault(bone, []).extend(range(base, len(verts)))
-            sides.extend([_side(bone)] * len(ring_faces))
+            tube_verts, tube_faces, tube_weights = _rounded_tube(placed, across, depth, ref)
+            verts.extend(tube_verts)
+            weights.extend(tube_weights)
+            faces.extend([tuple(base + i for i in f) for f in tube_faces])
+            sides.extend([_side(placed[0][0])] * len(tube_faces))
     verts = np.asarray(verts) @ to_rig[:3, :3].T + to_rig[:3, 3]
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts.tolist(), [], faces)
@@ -207,34 +210,31 @@ def _skinned_body(rig, name):
     ob.parent = rig
     ob.matrix_parent_inverse.identity()
     ob.matrix_basis.identity()
-    for bone, index in groups.items():
-        ob.vertex_groups.new(name=bone).add(index, 1.0, 'REPLACE')
+    groups = {}
+    for index, weight in enumerate(weights):
+        for bone, w in weight.items():
+            if bone not in groups:
+                groups[bone] = ob.vertex_groups.new(name=bone)
+            groups[bone].add([index], w, 'REPLACE')
     ob.modifiers.new("Armature", 'ARMATURE').object = rig
     return ob
 
 
-def _part_instances(rig, world, part):
-    """(bone, start (3,), end (3,), (r0, r1), (across axis (3,), across, depth)) in world
-    metres of one BODY_PARTS row, once per side for a limb (name.L, name.R)."""
-    bone, at0, at1, r0, r1, across, depth, ref = part
-    names = [bone] if bone in rig.data.bones else [f"{bone}.L", f"{bone}.R"]
-    axis = np.array((1.0, 0.0, 0.0) if ref == "X" else (0.0, 0.0, 1.0))
-    for name in names:
-        b = rig.data.bones[name]
-        head, tail = (world[:3, :3] @ np.array(v) + world[:3, 3] for v in (b.head_local, b.tail_local))
-        if isinstance(at0, str):
-            points = _foot_points(rig, world, name, head, tail)
-            start, end = points[at0], points[at1]
-            start, end = start.copy(), end.copy()
-            start[2], end[2] = r0, r1           # a sole on the floor under the rest pose
-        else:
-            start, end = head + at0 * (tail - head), head + at1 * (tail - head)
-        yield name, start, end, (r0, r1), (axis, across, depth)
+def _station_point(rig, world, bone, at, radius):
+    """World point (3,) m of a BODY_PARTS station: `at` along `bone`, or a named foot point
+    raised to `radius` (the tube then rests on the floor under the rest pose)."""
+    b = rig.data.bones[bone]
+    head, tail = (world[:3, :3] @ np.array(v) + world[:3, 3] for v in (b.head_local, b.tail_local))
+    if not isinstance(at, str):
+        return head + at * (tail - head)
+    point = _foot_points(rig, world, bone, head)[at].copy()
+    point[2] = radius
+    return point
 
 
-def _foot_points(rig, world, name, head, tail):
-    """Ground points (3,) of a foot or toe bone `name`: heel (under the ankle, back to the
-    heel bone), ball (the toe's head) and tip (the toe's tail)."""
+def _foot_points(rig, world, name, head):
+    """Ground points (3,) of foot or toe bone `name` (its head `head`): heel (behind the
+    ankle, toward the heel bone), ball (the toe's head) and tip (the toe's tail)."""
     side = name[-2:]
     toe = rig.data.bones[f"toe{side}"]
     ball, tip = (world[:3, :3] @ np.array(v) + world[:3, 3] for v in (toe.head_local, toe.tail_local))
@@ -248,36 +248,61 @@ def _foot_points(rig, world, name, head, tail):
     return {"heel": heel, "ball": ball, "tip": tip}
 
 
-def _rounded_tube(start, end, radii, scales):
-    """Vertices (list of (3,)) and faces (index tuples, outward) of a tube from `start` to
-    `end` (3,) m with rounded ends of radius radii[0] and radii[1], its cross-section scaled
-    by `across` along the reference axis made square to the tube and by `depth` across that."""
-    axis_ref, across, depth = scales
-    along = end - start
-    length = float(np.linalg.norm(along))
-    a = along / length if length > 1e-9 else np.array((0.0, 0.0, 1.0))
-    u = axis_ref - a * float(axis_ref @ a)
-    if np.linalg.norm(u) < 1e-6:
-        u = np.cross(a, (0.0, 1.0, 0.0))
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
+def _rounded_tube(stations, across, depth, ref):
+    """Vertices (V, 3), outward faces (index tuples) and per-vertex bone weights ({bone:
+    weight}, V) of one smooth tube through `stations` ((bone, point (3,) m, radius m), in
+    order), BODY_RINGS_PER_SPAN rings from one to the next, closed by rounded ends."""
+    points = np.array([p for _, p, _ in stations])
+    radii = np.array([r for _, _, r in stations])
+    weights = [{stations[0][0]: 1.0}]
+    for (before, _, _), (bone, _, _) in zip(stations, stations[1:]):
+        weights.append({bone: 1.0} if bone == before else {before: 0.5, bone: 0.5})
+    rings = []                                # (centre, radius, tangent, weights)
+    for i in range(len(stations) - 1):
+        for k in range(BODY_RINGS_PER_SPAN):
+            f = k / BODY_RINGS_PER_SPAN
+            mix = {b: (1 - f) * weights[i].get(b, 0.0) + f * weights[i + 1].get(b, 0.0)
+                   for b in {**weights[i], **weights[i + 1]}}
+            # a station's ring square to the tube's mean direction there, the others to their span
+            tangent = _unit(points[i + 1] - points[max(i - 1, 0)] if k == 0 else points[i + 1] - points[i])
+            rings.append((points[i] + f * (points[i + 1] - points[i]), radii[i] + f * (radii[i + 1] - radii[i]),
+                          tangent, {b: w for b, w in mix.items() if w > 0.0}))
+    rings.append((points[-1], radii[-1], _unit(points[-1] - points[-2]), weights[-1]))
+    ref_axis = np.array((1.0, 0.0, 0.0) if ref == "X" else (0.0, 0.0, 1.0))
     theta = np.linspace(0.0, 2.0 * math.pi, BODY_SEGMENTS, endpoint=False)
-    around = np.outer(np.cos(theta), across * u) + np.outer(np.sin(theta), depth * v)    # (S, 3)
-    rings = []
-    for centre, radius, sign in ((start, radii[0], -1.0), (end, radii[1], 1.0)):
-        steps = range(1, BODY_CAP_RINGS + 1) if sign < 0 else range(BODY_CAP_RINGS, 0, -1)
-        for k in steps:
-            phi = 0.5 * math.pi * (1.0 - k / BODY_CAP_RINGS)      # 0 at the equator
-            rings.append(centre + sign * a * radius * math.sin(phi) + around * radius * math.cos(phi))
-    verts = [start - a * radii[0]] + [p for ring in rings for p in ring] + [end + a * radii[1]]
+
+    def ring(centre, radius, tangent):
+        u = ref_axis - tangent * float(ref_axis @ tangent)
+        u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-6 else _unit(np.cross(tangent, (0.0, 1.0, 0.0)))
+        v = np.cross(tangent, u)
+        return centre + radius * (np.outer(np.cos(theta), across * u) + np.outer(np.sin(theta), depth * v))
+
+    def cap(centre, radius, tangent, sign):         # rings from near the pole to before the equator
+        phis = [0.5 * math.pi * (1.0 - k / BODY_CAP_RINGS) for k in range(1, BODY_CAP_RINGS)]
+        return [ring(centre + sign * tangent * radius * math.sin(phi), radius * math.cos(phi), tangent)
+                for phi in phis]
+
+    (c0, r0, t0, w0), (c1, r1, t1, w1) = rings[0][:4], rings[-1][:4]
+    start_caps, end_caps = cap(c0, r0, t0, -1.0), cap(c1, r1, t1, 1.0)[::-1]
+    start_pole, end_pole = c0 - t0 * r0, c1 + t1 * r1
+    layers = start_caps + [ring(c, r, t) for c, r, t, _ in rings] + end_caps
+    layer_weights = [w0] * len(start_caps) + [w for *_, w in rings] + [w1] * len(end_caps)
+    verts = [start_pole] + [p for layer in layers for p in layer] + [end_pole]
+    vert_weights = [w0] + [w for w in layer_weights for _ in range(BODY_SEGMENTS)] + [w1]
     count, last = BODY_SEGMENTS, len(verts) - 1
     faces = [(0, 1 + (j + 1) % count, 1 + j) for j in range(count)]
-    for r in range(len(rings) - 1):
+    for r in range(len(layers) - 1):
         lo, hi = 1 + r * count, 1 + (r + 1) * count
         faces += [(lo + j, lo + (j + 1) % count, hi + (j + 1) % count, hi + j) for j in range(count)]
-    top = 1 + (len(rings) - 1) * count
+    top = 1 + (len(layers) - 1) * count
     faces += [(top + j, top + (j + 1) % count, last) for j in range(count)]
-    return verts, faces
+    return verts, faces, vert_weights
+
+
+def _unit(vector):
+    vector = np.asarray(vector, dtype=float)
+    length = float(np.linalg.norm(vector))
+    return vector / length if length > 1e-9 else np.array((0.0, 0.0, 1.0))
 
 
 def _side(bone):
