@@ -4,7 +4,7 @@ F-curves suffice (numpy forward kinematics in core.fk)."""
 import numpy as np
 import bpy
 
-from ..core import fk, gait, quat
+from ..core import database, fk, gait, quat
 from ..core.database import ClipData
 from ..core.errors import MotionMatchingError
 from ..core.skeleton import Skeleton
@@ -96,9 +96,12 @@ def _curve_values(fc, frames):
     return np.array([fc.evaluate(f) for f in frames])
 
 
-def read_clip(ob, scene, frame_range=None):
+def read_clip(ob, scene, frame_range=None, role_overrides=None):
     """ClipData of an armature's action: (F, B, 4) rotations and (F, 3) root location at the
-    action's integer frames. Raises ArmatureError when the object cannot be a clip."""
+    action's integer frames, on the skeleton of its body (core.database.body_rooted: an
+    armature whose root is not its hips, the hips role by role_overrides or by name, gives
+    its hips and the bones below them, posed where the whole chain puts them). Raises
+    ArmatureError when the object cannot be a clip."""
     if ob.type != 'ARMATURE':
         raise ArmatureError(f"'{ob.name}' is a {ob.type.lower()} object, not an armature")
     bag = channelbag_of(ob)
@@ -111,12 +114,13 @@ def read_clip(ob, scene, frame_range=None):
         raise ArmatureError(f"The action '{action.name}' of '{ob.name}' has fewer than 2 frames")
     skeleton = skeleton_of(ob)
     if needs_depsgraph(ob):
-        rotations, location = _read_by_frame_set(ob, scene, skeleton, frames)
+        rotations, location, locations = _read_by_frame_set(ob, scene, skeleton, frames)
     else:
-        rotations, location = _read_fcurves(ob, bag, skeleton, frames)
-    return ClipData(name=ob.name, fps=source_fps(ob, scene), skeleton=skeleton, rotations=rotations,
+        rotations, location, locations = _read_fcurves(ob, bag, skeleton, frames)
+    clip = ClipData(name=ob.name, fps=source_fps(ob, scene), skeleton=skeleton, rotations=rotations,
                     root_location=location, matrix_world=np.array(ob.matrix_world, dtype=np.float64),
-                    first_frame=int(frames[0]), tags=clip_tags_of(ob))
+                    first_frame=int(frames[0]), tags=clip_tags_of(ob), locations=locations)
+    return database.body_rooted(clip, role_overrides)
 
 
 def clip_tags_of(ob):
@@ -145,12 +149,23 @@ def _read_fcurves(ob, bag, skeleton, frames):
             euler = np.stack([_curve_values(fc, frames) if fc else np.full(count, current[k])
                               for k, fc in enumerate(values)], axis=-1)
             rotations[:, i] = quat.from_euler(euler, mode)
-    root = skeleton.names[0]
-    base = f'pose.bones["{bpy.utils.escape_identifier(root)}"].location'
-    current = np.array(ob.pose.bones[root].location)
-    location = np.stack([_curve_values(curves[(base, k)], frames) if (base, k) in curves else np.full(count, current[k])
-                         for k in range(3)], axis=-1)
-    return rotations, location
+    locations = None           # bones other than the root with a location: (F, B, 3)
+    for i, name in enumerate(skeleton.names):
+        base = f'pose.bones["{bpy.utils.escape_identifier(name)}"].location'
+        if i > 0 and not any((base, k) in curves for k in range(3)) and not any(ob.pose.bones[name].location):
+            continue
+        current = np.array(ob.pose.bones[name].location)
+        values = np.stack([_curve_values(curves[(base, k)], frames) if (base, k) in curves else
+                           np.full(count, current[k]) for k in range(3)], axis=-1)
+        if i == 0:
+            location = values
+            continue
+        if locations is None:
+            locations = np.zeros((count, skeleton.bone_count, 3))
+        locations[:, i] = values
+    if locations is not None:
+        locations[:, 0] = location
+    return rotations, location, locations
 
 
 def _read_by_frame_set(ob, scene, skeleton, frames):
@@ -169,7 +184,11 @@ def _read_by_frame_set(ob, scene, skeleton, frames):
     finally:
         scene.frame_set(saved)
     global_rot = quat.from_matrix(matrices[..., :3, :3])
-    return fk.inverse(skeleton, global_rot, matrices[:, 0, :3, 3])
+    rotations, location = fk.inverse(skeleton, global_rot, matrices[:, 0, :3, 3])
+    locations = fk.locations_of(skeleton, global_rot, matrices[..., :3, 3])
+    locations[:, 0] = location
+    # Only where a bone other than the root moves off its rest offset (a BVH's position channels).
+    return rotations, location, locations if np.abs(locations[:, 1:]).max(initial=0.0) > 1e-6 else None
 
 
 def pose_world_positions(ob):

@@ -23,6 +23,9 @@ DATABASE_COLLECTION = "Motion Database"
 # writes the keys of all frames at once from its own parse of the file (_write_keys).
 FAST_KEYS = True
 AXIS_CONVERSION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # BVH Y up, -Z forward -> Z up
+# Per up axis of the file (core.bvh.Stature.up_axis): Blender's importer's axis_forward and
+# axis_up, and the matrix it turns the file's axes by (Z up files: none).
+IMPORT_AXES = {1: ('-Z', 'Y', AXIS_CONVERSION), 2: ('Y', 'Z', np.eye(3))}
 LINEAR = 1                      # Keyframe.interpolation 'LINEAR' as foreach_set takes it
 
 
@@ -37,10 +40,11 @@ def database_collection(scene, create=True):
 
 
 def check_files(paths, scale=None, database_fps=30.0, mirror=True, fps=None):
-    """[(path, BVHHeader, unit name, metres per unit)] for BVH files, each read in full and
-    checked (core.bvh.read_header, check_motion; fps: the rate set by hand, else each file's
-    own), all together within the import's memory limit; raises bvh.BVHError for the first
-    bad file."""
+    """[(path, BVHHeader, unit name, metres per unit, up axis)] for BVH files, each read in
+    full and checked (core.bvh.read_header, check_legs, check_motion; fps: the rate set by
+    hand, else each file's own; the up axis, Y or Z, and the units from the posed skeleton:
+    core.bvh.stature, detect_unit), all together within the import's memory limit; raises
+    bvh.BVHError for the first bad file."""
     if not paths:
         raise bvh.BVHError("No files chosen: pick one or more .bvh files")
     checked = []
@@ -49,9 +53,11 @@ def check_files(paths, scale=None, database_fps=30.0, mirror=True, fps=None):
         if not os.path.isfile(path):
             raise bvh.BVHError(f"'{path}' does not exist")
         header = bvh.read_header(path, fps)
+        found = bvh.stature(header)
+        bvh.check_legs(path, header, found)
         unit, factor = ("manual", scale) if scale else bvh.detect_unit(header)
         bvh.check_motion(path, header, factor, database_fps, mirror)
-        checked.append((path, header, unit, factor))
+        checked.append((path, header, unit, factor, found.up_axis))
         values += header.frame_count * header.channel_count
     need = values * database.IMPORT_BYTES_PER_VALUE
     if need > database.MEMORY_LIMIT_BYTES:
@@ -78,13 +84,13 @@ def _importer_message(error):
     return lines[-1] if lines else "unknown error"
 
 
-def _import_fast(context, path, header, factor, folder):
+def _import_fast(context, path, header, factor, folder, up_axis=1):
     """_import_one of a one-frame copy, then every frame keyed by _write_keys; Blender's
     full import of the file when that cannot key it."""
     if FAST_KEYS and header.motion is not None:
-        made = _import_one(context, _one_frame_copy(path, header, folder), factor, shown=path)
+        made = _import_one(context, _one_frame_copy(path, header, folder), factor, shown=path, up_axis=up_axis)
         arm = [ob for ob in made if ob.type == 'ARMATURE']
-        if len(arm) == 1 and _write_keys(arm[0], header, factor):
+        if len(arm) == 1 and _write_keys(arm[0], header, factor, IMPORT_AXES[up_axis][2]):
             return made
         for ob in made:
             data, action = ob.data, ob.animation_data.action if ob.animation_data else None
@@ -93,19 +99,21 @@ def _import_fast(context, path, header, factor, folder):
                 bpy.data.armatures.remove(data)
             if action is not None and action.users == 0:
                 bpy.data.actions.remove(action)
-    return _import_one(context, path, factor)
+    return _import_one(context, path, factor, up_axis=up_axis)
 
 
-def _import_one(context, path, factor, shown=None):
+def _import_one(context, path, factor, shown=None, up_axis=1):
     """Blender's BVH importer on one file, into the context's scene; returns the new
-    objects. shown: the file to name in messages (default `path`)."""
+    objects. shown: the file to name in messages (default `path`); up_axis: the file's
+    (1: Y, the BVH convention; 2: Z), turned to Blender's Z up (IMPORT_AXES)."""
     before = set(bpy.data.objects)
     shown = shown or path
+    forward, up, _ = IMPORT_AXES[up_axis]
     try:
         with context.temp_override(collection=context.scene.collection):
             bpy.ops.import_anim.bvh(filepath=path, target='ARMATURE', global_scale=factor, frame_start=1,
                                     use_fps_scale=False, update_scene_fps=False, update_scene_duration=False,
-                                    rotate_mode='NATIVE', axis_forward='-Z', axis_up='Y')
+                                    rotate_mode='NATIVE', axis_forward=forward, axis_up=up)
     except (RuntimeError, ValueError, TypeError) as e:
         raise bvh.BVHError(f"Blender's BVH importer failed on '{shown}' ({_importer_message(e)})") from None
     new = [ob for ob in bpy.data.objects if ob not in before]
@@ -148,12 +156,13 @@ def _set_keys(curve, co):
     points.foreach_set("interpolation", np.full(len(co), LINEAR, dtype=np.int32))
 
 
-def _write_keys(ob, header, factor):
+def _write_keys(ob, header, factor, axes=AXIS_CONVERSION):
     """Key every frame of the BVH motion (header.motion) on armature `ob`, imported by
     Blender's importer from a one-frame copy: the values its importer would key (locations
     relative to the rest head in the bone's rest frame, Eulers in the pose bone's mode of
-    the rotation about the bone's rest axes). False, keying nothing, when a joint has no
-    bone or curve of its name (Blender renamed it)."""
+    the rotation about the bone's rest axes; axes: the turn from the file's axes to
+    Blender's that the importer applied, IMPORT_AXES). False, keying nothing, when a joint
+    has no bone or curve of its name (Blender renamed it)."""
     bag = armature.channelbag_of(ob)
     if bag is None:
         return False
@@ -170,7 +179,7 @@ def _write_keys(ob, header, factor):
         if pose_bone is None:
             return False
         base = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
-        rest = AXIS_CONVERSION.T @ np.array(ob.data.bones[name].matrix_local)[:3, :3]   # before the axis turn
+        rest = axes.T @ np.array(ob.data.bones[name].matrix_local)[:3, :3]   # before the axis turn
         if any(c.endswith("position") for c in channels):
             loc = np.stack([header.motion[:, index[a + "position"]] if a + "position" in index
                             else np.zeros(frames) for a in "xyz"], axis=1) * factor
@@ -238,8 +247,8 @@ def import_bvh_files(context, paths, scale=None, fps=None, progress=None, databa
     try:
         coll = database_collection(scene)
         with _StagingScene(context), tempfile.TemporaryDirectory(prefix="pmm_bvh_") as folder:
-            for n, (path, header, unit, factor) in enumerate(checked):
-                for ob in _import_fast(bpy.context, path, header, factor, folder):
+            for n, (path, header, unit, factor, up_axis) in enumerate(checked):
+                for ob in _import_fast(bpy.context, path, header, factor, folder, up_axis):
                     for other in list(ob.users_collection):
                         other.objects.unlink(ob)
                     if ob.type != 'ARMATURE':

@@ -23,7 +23,9 @@ UNITS_M = {
     "feet": 0.3048,
     "CMU units": 0.056444,  # (1/0.45) inch, the CMU database's unit
 }
-ADULT_HIP_HEIGHT_M = 0.95
+ADULT_HIP_HEIGHT_M = 0.95     # the hips above the lowest toe or foot joint, as captured
+ADULT_HEIGHT_M = 1.7          # the whole skeleton's height, for one without named hips and feet
+UNIT_SAMPLE_FRAMES = 64       # the motion rows (spread over the clip) units and the up axis are read from
 # A file larger than this is refused unread: the most motion values the import's memory
 # limit allows (core.database.IMPORT_BYTES_PER_VALUE) at 32 characters each.
 MAX_FILE_BYTES = database.MEMORY_LIMIT_BYTES // database.IMPORT_BYTES_PER_VALUE * 32
@@ -303,9 +305,9 @@ def check_motion(path, header, metres_per_unit, database_fps, mirror=True):
     """Raise BVHError naming the file (and the frame) when its motion breaks a limit of
     core.database: a root jump faster than MAX_ROOT_SPEED_M_S (in metres after the unit
     scale), or a length whose import or build would not fit in MEMORY_LIMIT_BYTES."""
-    columns = header.root_position_columns
-    if columns is not None:
-        jump = database.first_root_jump(header.motion[:, columns] * metres_per_unit, header.fps)
+    body = body_root_positions(header)
+    if body is not None:
+        jump = database.first_root_jump(body * metres_per_unit, header.fps)
         if jump is not None:
             frame, speed = jump
             raise BVHError(f"'{path}': the root jumps at {speed:,.1f} m/s between frames {frame} and {frame + 1} "
@@ -327,17 +329,127 @@ def rest_positions(header):
     return pos, ends
 
 
-def hip_height(header, up_axis=1):
-    """Height of the root above the lowest rest joint or end site, in file units (BVH is Y up)."""
-    pos, ends = rest_positions(header)
-    lowest = np.min(np.concatenate([pos, ends])[:, up_axis])
-    return float(-lowest)
+def sample_rows(header, count=UNIT_SAMPLE_FRAMES):
+    """Indices of up to `count` motion rows spread evenly over the clip."""
+    return np.unique(np.linspace(0, header.frame_count - 1, min(count, header.frame_count)).round().astype(int))
+
+
+def posed_positions(header, rows=None):
+    """World positions (S, J, 3) of the joints and (S, E, 3) of the end sites, file units,
+    at motion rows `rows` (default: sample_rows), by the file's own forward kinematics as
+    Blender's importer reads it: a joint with position channels is placed by them instead
+    of its OFFSET (an axis without a channel at 0), rotations apply in the channel order."""
+    from . import quat
+    rows = sample_rows(header) if rows is None else np.asarray(rows)
+    motion = header.motion[rows]
+    count = len(rows)
+    joints = len(header.joint_names)
+    rot = np.empty((count, joints, 4))
+    pos = np.empty((count, joints, 3))
+    column = 0
+    for j, (parent, channels) in enumerate(zip(header.parents, header.channels)):
+        index = {c: column + k for k, c in enumerate(channels)}
+        column += len(channels)
+        if any(c.endswith("position") for c in channels):
+            local = np.stack([motion[:, index[a + "position"]] if a + "position" in index else np.zeros(count)
+                              for a in "xyz"], axis=1)
+        else:
+            local = np.broadcast_to(header.offsets[j], (count, 3))
+        order = "".join(c[0].upper() for c in channels if c.endswith("rotation"))
+        turn = quat.from_euler(np.radians(motion[:, [index[a + "rotation"] for a in "xyz"]]), order[::-1]) \
+            if order else quat.identity((count,))
+        if parent < 0:
+            rot[:, j], pos[:, j] = turn, local
+        else:
+            rot[:, j] = quat.mul(rot[:, parent], turn)
+            pos[:, j] = pos[:, parent] + quat.mul_vec(rot[:, parent], local)
+    ends = pos[:, header.end_parents] + quat.mul_vec(rot[:, header.end_parents], header.end_sites) \
+        if len(header.end_sites) else np.zeros((count, 0, 3))
+    return pos, ends
+
+
+@dataclass
+class Stature:
+    """How a BVH skeleton stands, in file units, from its posed motion (`stature`)."""
+    up_axis: int               # 1: Y up (the BVH convention), 2: Z up
+    hips: int                  # joint index of the hips role (core.skeleton.find_roles), or -1
+    legs: bool                 # upper legs and feet found by name (core.skeleton.find_role)
+    hip_height: float          # the hips above the lowest toe or foot joint (median over the samples); 0 without
+    height: float              # the whole skeleton's height, lowest to highest joint or end site (median)
+    below_hips: float          # how far the lowest joint or end site hangs below the hips (median)
+
+
+def stature(header):
+    """The Stature of a BVH skeleton: its up axis (Y or Z, the one its hips stand above its
+    feet along, or its body is longest along), its hips and legs by name, its hip height
+    and standing height, read from the posed motion (not the rest pose, which may hold the
+    limbs along another axis, and whose root may be a joint on the floor)."""
+    from . import skeleton
+    names, parents = list(header.joint_names), np.asarray(header.parents)
+    pos, ends = posed_positions(header)
+    everything = np.concatenate([pos, ends], axis=1)
+    roles = {role: skeleton.find_role(names, role) for role in skeleton.ROLES}
+    legs = all(roles[r] is not None for r in ("left_upleg", "right_upleg", "left_foot", "right_foot"))
+    hips = roles["hips"]
+    if hips is None and legs:
+        hips = skeleton.common_ancestor(parents, roles["left_upleg"], roles["right_upleg"])
+    feet = [roles[r] for r in ("left_foot", "right_foot", "left_toe", "right_toe") if roles[r] is not None]
+    if hips is not None and legs:
+        up_vector = np.mean(pos[:, hips] - pos[:, feet].mean(axis=1), axis=0)
+    else:
+        spread = everything - everything.mean(axis=1, keepdims=True)
+        up_vector = np.abs(np.einsum("sji,sjk->ik", spread, spread)).diagonal()  # the longest axis
+    up_axis = 2 if abs(up_vector[2]) > abs(up_vector[1]) and abs(up_vector[2]) > abs(up_vector[0]) else 1
+    up = everything[..., up_axis]
+    height = float(np.median(up.max(axis=1) - up.min(axis=1)))
+    hip_height = float(np.median(pos[:, hips, up_axis] - pos[:, feet, up_axis].min(axis=1))) \
+        if hips is not None and legs else 0.0
+    hips_up = pos[:, hips if hips is not None else 0, up_axis]
+    below = float(np.median(hips_up - up.min(axis=1)))
+    return Stature(up_axis, -1 if hips is None else int(hips), legs, hip_height, height, below)
+
+
+def hip_height(header):
+    """Height of the hips above the lowest toe or foot joint as captured (file units):
+    Stature.hip_height, else the lowest joint's depth below the root (a skeleton without
+    named legs)."""
+    found = stature(header)
+    return found.hip_height if found.hip_height > 0 else found.below_hips
+
+
+def check_legs(path, header, found=None):
+    """BVHError for a skeleton without legs: no upper legs and feet by name and nothing
+    hanging below its hips (an upper-body capture): it cannot walk a path."""
+    found = found or stature(header)
+    if found.legs or found.below_hips > 0.3 * found.height:
+        return
+    raise BVHError(f"'{path}' has no legs: no joints named as upper legs and feet (such as LeftUpLeg/LeftFoot, "
+                   f"thigh_l/foot_l, UpperLeg_L/Foot_L) and none hanging below its hips; motion matching walks the "
+                   f"legs, so import a capture of the whole body")
 
 
 def detect_unit(header):
-    """(unit name, metres per unit) that puts the hips closest to an adult's 0.95 m."""
-    height = hip_height(header)
-    if height <= 0.0:
-        raise BVHError("Cannot detect the units: the skeleton has no joint below its root; set the scale by hand")
-    name = min(UNITS_M, key=lambda u: abs(np.log(height * UNITS_M[u] / ADULT_HIP_HEIGHT_M)))
+    """(unit name, metres per unit) that puts the hips closest to an adult's
+    ADULT_HIP_HEIGHT_M above the toes (a skeleton without named hips and feet: its height
+    closest to ADULT_HEIGHT_M), read from the whole posed skeleton (`stature`)."""
+    found = stature(header)
+    if found.hip_height > 0:
+        measure, adult = found.hip_height, ADULT_HIP_HEIGHT_M
+    else:
+        measure, adult = found.height, ADULT_HEIGHT_M
+    if measure <= 0.0:
+        raise BVHError("Cannot detect the units: the skeleton has no height (every joint at one point); "
+                       "set the scale by hand")
+    name = min(UNITS_M, key=lambda u: abs(np.log(measure * UNITS_M[u] / adult)))
     return name, UNITS_M[name]
+
+
+def body_root_positions(header, found=None):
+    """(F, 3) file-unit positions of the joint that carries the body's motion: the hips
+    (Stature.hips) when the file's root is a joint above them (a static floor joint), else
+    the root's position channels; None when that joint never moves by a channel."""
+    found = found or stature(header)
+    if found.hips > 0:
+        return posed_positions(header, np.arange(header.frame_count))[0][:, found.hips]
+    columns = header.root_position_columns
+    return None if columns is None else header.motion[:, columns]

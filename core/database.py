@@ -16,9 +16,10 @@ from . import features as feat
 from . import fk, gait, npz, quat
 from .errors import MotionMatchingError
 from .sampling import resample_channels
-from .skeleton import ROLES, Skeleton, check_same_skeleton, find_roles, mirror_indices
+from .skeleton import (ROLES, Skeleton, SkeletonError, check_same_skeleton, common_ancestor, find_role, find_roles,
+                       mirror_indices)
 
-FORMAT_VERSION = 9
+FORMAT_VERSION = 10
 MIN_CLIP_DURATION_S = 1.0
 # Foot contact labels: the toe joint within this height of the clip's floor and slower than this.
 CONTACT_HEIGHT_M = 0.06    # toe joint height above the clip's floor
@@ -57,6 +58,9 @@ class ClipData:
     matrix_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     first_frame: int = 1        # the action's frame of row 0 (for messages)
     tags: tuple = ()            # the user's gait tags for this clip (core.gait.TAGS or own); () automatic
+    locations: np.ndarray = None  # (F, B, 3) pose-bone locations of every bone, where bones other than the
+                                  # root carry one (None: only root_location); body_rooted folds them in
+    source_root: str = ""       # the armature's root bone when body_rooted left it out (its hips are the root)
 
     @property
     def duration_s(self):
@@ -183,6 +187,48 @@ def root_world_positions(clip):
     return local @ m[:3, :3].T + m[:3, 3]
 
 
+def hips_bone(skeleton, role_overrides=None):
+    """Index of the bone playing the hips role (core.skeleton.find_roles, the user's
+    overrides first), or None when the skeleton has none."""
+    override = (role_overrides or {}).get("hips")
+    if override:
+        return skeleton.names.index(override) if override in skeleton.names else None
+    try:
+        return find_roles(skeleton.names, role_overrides, skeleton.parents)["hips"]
+    except SkeletonError:      # another role is missing: the build says which; the hips by name here
+        return find_role(skeleton.names, "hips")
+
+
+def body_rooted(clip, role_overrides=None):
+    """`clip` on the skeleton of its body: the bone of the hips role and every bone below
+    it, the hips the root, posed where the whole chain above put them (locations on every
+    joint included) with `source_root` naming the armature's root. A capture whose root
+    is not the body (Bandai Namco's static `joint_Root` on the floor with the moving
+    `Hips` its child; exports with a `Reference` or `Root` bone) then gives the database
+    the hips' motion as its root motion, and a rig with that skeleton is keyed on its
+    hips. Bones outside the hips' subtree are left out (not keyed). `clip` itself when
+    its hips are already its root, or it has no hips role."""
+    skeleton = clip.skeleton
+    hips = hips_bone(skeleton, role_overrides)
+    if hips is None or skeleton.parents[hips] < 0:
+        return clip
+    parents = np.asarray(skeleton.parents)
+    inside = np.zeros(skeleton.bone_count, dtype=bool)
+    inside[hips] = True
+    for i in range(hips + 1, skeleton.bone_count):          # parents come before children
+        inside[i] = parents[i] >= 0 and inside[parents[i]]
+    keep = np.flatnonzero(inside)
+    new_index = np.full(skeleton.bone_count, -1)
+    new_index[keep] = np.arange(len(keep))
+    body = Skeleton([skeleton.names[i] for i in keep], np.where(keep == hips, -1, new_index[parents[keep]]),
+                    skeleton.rest[keep].copy(), None if skeleton.lengths is None else skeleton.lengths[keep].copy())
+    grot, gpos = fk.forward(skeleton, np.asarray(clip.rotations, dtype=np.float64), clip.root_location,
+                            locations=clip.locations)
+    rotations, location = fk.inverse(body, grot[:, keep], gpos[:, hips])
+    return ClipData(clip.name, clip.fps, body, rotations, location, np.array(clip.matrix_world, dtype=np.float64),
+                    clip.first_frame, clip.tags, source_root=skeleton.names[0])
+
+
 def in_world(clip):
     """`clip` with its armature's object transform folded into its skeleton: rest matrices,
     bone lengths and root motion in world metres and axes, matrix_world the identity. A
@@ -203,8 +249,9 @@ def in_world(clip):
     lengths = None if skeleton.lengths is None else skeleton.lengths * scale
     world = Skeleton(list(skeleton.names), np.asarray(skeleton.parents), rest, lengths)
     # The root's location is along its rest axes, which turn with it: only its units change.
+    locations = None if clip.locations is None else clip.locations * scale
     return replace(clip, skeleton=world, root_location=np.asarray(clip.root_location) * scale,
-                   matrix_world=np.eye(4))
+                   matrix_world=np.eye(4), locations=locations)
 
 
 def check_clip_motion(clip, fps, mirror):
@@ -246,12 +293,21 @@ def check_total_size(clips, fps, mirror):
 # ---------------------------------------------------------------------------------------
 # Building
 
-def mirror_plane(skeleton, roles):
-    """(reflection (3, 3), a point on the plane (3,)): the rest pose's sagittal plane."""
+def mirror_plane(skeleton, roles, global_pos=None):
+    """(reflection (3, 3), a point on the plane (3,)): the rest pose's sagittal plane, or
+    where the rest pose does not hold the upper legs side by side (a BVH whose bone
+    offsets lie along another axis than the limbs': Bandai Namco's), the first pose's of
+    global_pos (F, B, 3). Any vertical plane mirrors the motion the same up to a turn about
+    the vertical, which the root-relative features and root motion do not see."""
     heads = skeleton.rest[:, :3, 3]
     lateral = heads[roles["left_upleg"]] - heads[roles["right_upleg"]]
+    if np.linalg.norm(lateral[:2]) < 0.5 * np.linalg.norm(lateral) and global_pos is not None:
+        lateral = global_pos[0, roles["left_upleg"]] - global_pos[0, roles["right_upleg"]]
+    lateral = np.array(lateral, dtype=np.float64)
     lateral[2] = 0.0
-    normal = lateral / max(np.linalg.norm(lateral), 1e-9)
+    if np.linalg.norm(lateral) < 1e-9:
+        lateral = np.array([0.0, 1.0, 0.0])
+    normal = lateral / np.linalg.norm(lateral)
     return np.eye(3) - 2.0 * np.outer(normal, normal), heads[roles["hips"]]
 
 
@@ -333,8 +389,8 @@ def mirror_pose(skeleton, roles, rotations, root_location, local_rest, reflectio
     positions mirror exactly and bone rolls stay consistent with the unmirrored clips.
     Returns (rotations (F, B, 4), root_location (F, 3)) on the same skeleton.
     """
-    reflect, centre = mirror_plane(skeleton, roles)
     grot, gpos = fk.forward(skeleton, rotations, root_location, local_rest)
+    reflect, centre = mirror_plane(skeleton, roles, gpos)
     if reflections is None:
         reflections = local_reflections(skeleton, roles, grot, gpos)
     corrections = mirror_corrections(skeleton, reflections, local_rest)
@@ -427,16 +483,21 @@ def build(clips, fps=30.0, mirror=True, weights=None, role_overrides=None, progr
 def _build(clips, fps, mirror, weights, role_overrides, progress):
     if not clips:
         raise DatabaseError("No clips to build from: import BVH motion or select armatures with actions")
-    clips = [in_world(clip) for clip in clips]        # metres and world axes whatever the object transform
+    sources = clips
+    clips = [in_world(body_rooted(clip, role_overrides)) for clip in clips]    # the hips are the root, in metres
     for clip in clips:
         check_clip_motion(clip, fps, mirror)
     check_total_size(clips, fps, mirror)
     reference = clips[0].skeleton
     clips = [_on_reference(clip, clips[0]) for clip in clips]
+    short = [clip for clip in clips if clip.duration_s < MIN_CLIP_DURATION_S]
+    if short:
+        more = "" if len(short) == 1 else (f" (and {len(short) - 1} more under {MIN_CLIP_DURATION_S:.0f} s: "
+                                           + ", ".join(f"'{c.name}'" for c in short[1:]) + ")")
+        raise DatabaseError(f"Clip '{short[0].name}' lasts {short[0].duration_s:.2f} s{more}; clips need at least "
+                            f"{MIN_CLIP_DURATION_S:.0f} s of motion (remove {'it' if len(short) == 1 else 'them'} "
+                            f"from the build)")
     for clip in clips:
-        if clip.duration_s < MIN_CLIP_DURATION_S:
-            raise DatabaseError(f"Clip '{clip.name}' lasts {clip.duration_s:.2f} s; clips need at least "
-                                f"{MIN_CLIP_DURATION_S:.0f} s of motion (remove it from the build)")
         reason = check_same_skeleton(reference, clip.skeleton)
         if reason:
             raise DatabaseError(f"Clip '{clip.name}' has another skeleton than '{clips[0].name}' ({reason}); "
@@ -468,6 +529,11 @@ def _build(clips, fps, mirror, weights, role_overrides, progress):
         if progress:
             progress((n + 1) / len(clips))
 
+    still = still_locomotion(names, mirrored, [p["root_position"] for p in parts], fps)
+    walks = [n for n, m in zip(names, mirrored) if not m and looks_like_locomotion(n)]
+    if walks and len(still) == len(walks):
+        raise DatabaseError(no_root_motion_message(still, sources, roles, reference, role_overrides))
+
     lengths = [len(p["features"]) for p in parts]
     rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     clip_index = np.repeat(np.arange(len(parts)), lengths)
@@ -479,6 +545,97 @@ def _build(clips, fps, mirror, weights, role_overrides, progress):
         clip_index=clip_index, frame_index=frame_index, clip_names=names,
         clip_starts=np.concatenate([[0], np.cumsum(lengths)]), clip_mirrored=np.array(mirrored),
         clip_source_fps=np.array(source_fps, dtype=np.float64), clip_tags=tags, **rows)
+
+
+# ---------------------------------------------------------------------------------------
+# Clips that look like walks must travel (a library read wrong holds no locomotion)
+
+LOCOMOTION_WORDS = ("walk", "run", "jog", "dash", "sprint", "backward", "sidestep", "strafe")
+STILL_TRAVEL_M_S = 0.2      # a clip whose hips never travel faster than this over TRAVEL_WINDOW_S holds no
+TRAVEL_WINDOW_S = 1.0       # root motion (its 90th percentile; a walk travels about 1.3 m/s)
+TRAVEL_PERCENTILE = 90
+
+
+def looks_like_locomotion(clip_name):
+    """True when the clip's name says it travels (LOCOMOTION_WORDS)."""
+    name = "".join(c for c in clip_name.lower() if c.isalnum())
+    return any(word in name for word in LOCOMOTION_WORDS)
+
+
+def travel_speed_m_s(ground_xy, fps):
+    """The clip's travel speed (m/s): the TRAVEL_PERCENTILE of its ground displacement over
+    TRAVEL_WINDOW_S windows (ground_xy (F, 2) metres; the whole clip when shorter)."""
+    ground_xy = np.asarray(ground_xy, dtype=np.float64)
+    window = max(1, min(len(ground_xy) - 1, int(round(TRAVEL_WINDOW_S * fps))))
+    if len(ground_xy) < 2:
+        return 0.0
+    step = np.linalg.norm(ground_xy[window:] - ground_xy[:-window], axis=1) * fps / window
+    return float(np.percentile(step, TRAVEL_PERCENTILE))
+
+
+def still_locomotion(names, mirrored, ground_xy, fps):
+    """[(clip name, travel m/s)] of the unmirrored clips whose names say they travel but
+    whose root (the hips) barely moves (travel_speed_m_s under STILL_TRAVEL_M_S)."""
+    out = []
+    for name, is_mirror, xy in zip(names, mirrored, ground_xy):
+        if not is_mirror and looks_like_locomotion(name):
+            speed = travel_speed_m_s(xy, fps)
+            if speed < STILL_TRAVEL_M_S:
+                out.append((name, speed))
+    return out
+
+
+def _shown(still):
+    names = ", ".join(f"'{n}' ({v:.2f} m/s)" for n, v in still[:3])
+    return names + (f" and {len(still) - 3} more" if len(still) > 3 else "")
+
+
+def _moving_bone(clip, legs):
+    """(bone name, travel m/s) of the highest bone of `clip` (read on its armature's whole
+    skeleton) that both legs (bone names) hang from and that travels at a walk's pace, or None."""
+    names, parents = clip.skeleton.names, np.asarray(clip.skeleton.parents)
+    if not all(leg in names for leg in legs):
+        return None
+    lowest = common_ancestor(parents, *(names.index(leg) for leg in legs))
+    chain = []
+    while lowest is not None and lowest >= 0:
+        chain.insert(0, lowest)
+        lowest = parents[lowest]
+    grot, gpos = fk.forward(clip.skeleton, np.asarray(clip.rotations, dtype=np.float64), clip.root_location,
+                            locations=clip.locations)
+    _, gpos = fk.to_world(clip.matrix_world, grot, gpos)
+    for b in chain:
+        speed = travel_speed_m_s(gpos[:, b, :2], clip.fps)
+        if speed >= 2 * STILL_TRAVEL_M_S:
+            return names[b], speed
+    return None
+
+
+def no_root_motion_message(still, sources, roles, reference, role_overrides=None):
+    """Why a database of these clips cannot walk, and what to set."""
+    hips = reference.names[roles["hips"]]
+    text = (f"The clips named as walks or runs hold almost no root motion: their hips bone '{hips}' travels under "
+            f"{STILL_TRAVEL_M_S:g} m/s in {_shown(still)}, so the database would hold no locomotion")
+    by_name = {c.name: c for c in sources}
+    moving = _moving_bone(by_name.get(still[0][0], sources[0]),
+                          [reference.names[roles[side]] for side in ("left_upleg", "right_upleg")])
+    if moving is not None and moving[0] != hips:
+        return (f"{text}. Bone '{moving[0]}' moves ({moving[1]:.2f} m/s): if it is the body's, set Bone Roles > "
+                f"Hips to '{moving[0]}'{' (it is set to ' + repr(hips) + ')' if (role_overrides or {}).get('hips') else ''}")
+    return (f"{text}. They look exported 'In Place' (without root motion) or with the motion on a bone the rig "
+            f"does not hold: export them with root motion, or set Bone Roles > Hips to the bone that carries it")
+
+
+def locomotion_warning(db):
+    """A warning naming the database's clips whose names say they travel but whose hips
+    barely move (some of them: all of them is refused by `build`), or None."""
+    starts = db.clip_starts
+    still = still_locomotion(db.clip_names, db.clip_mirrored,
+                             [db.root_position[starts[c]:starts[c + 1]] for c in range(len(db.clip_names))], db.fps)
+    if not still:
+        return None
+    return (f"{len(still)} clip(s) named as walks or runs hold almost no root motion (their hips travel under "
+            f"{STILL_TRAVEL_M_S:g} m/s): {_shown(still)}; export them with root motion, or remove or re-tag them")
 
 
 # ---------------------------------------------------------------------------------------
@@ -496,6 +653,8 @@ def content_key(clips, fps, mirror, weights=None, role_overrides=None):
         h.update("\0".join(clip.skeleton.names).encode())
         for a in (clip.skeleton.parents, clip.skeleton.rest, clip.rotations, clip.root_location, clip.matrix_world):
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        if clip.locations is not None:         # bones other than the root with a location (before body_rooted)
+            h.update(b"locations:" + np.ascontiguousarray(clip.locations, dtype=np.float64).tobytes())
     return h.hexdigest()[:32]
 
 

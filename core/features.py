@@ -31,6 +31,12 @@ GROUPS = {
     "trajectory_direction": np.r_[21:27],
 }
 # Defaults after Holden's Motion-Matching.
+# The least standard deviation a group is normalised by (its units: metres, m/s, or the
+# cosine and sine of a turn). A library of nearly straight walks (Bandai Namco's) has
+# future turns that vary little (std 0.06 against ACCAD's 0.27); normalised by that, the
+# wobble of a walk's heading outweighed its pace and the path's speed was lost. Drawn
+# paths turn more than that (a 4 m circle at 1.4 m/s: sin 0.35 after a second).
+MIN_GROUP_STD = {"trajectory_direction": 0.2}
 
 
 def future_frames(fps):
@@ -107,8 +113,9 @@ def candidate_mask(frames, fps):
 def normalisation(features, mask, weights=None):
     """Per-group (mean (27,), scale (27,)): normalised = (x - mean) / scale.
 
-    scale is the group's mean standard deviation over candidate frames divided by its weight,
-    so a weight of 0 removes the group from the distance (scale = inf).
+    scale is the group's mean standard deviation over candidate frames (at least
+    MIN_GROUP_STD) divided by its weight, so a weight of 0 removes the group from the
+    distance (scale = inf).
     """
     weights = {**FEATURE_WEIGHTS, **(weights or {})}
     rows = features[mask] if np.any(mask) else features
@@ -116,7 +123,7 @@ def normalisation(features, mask, weights=None):
     std = rows.std(axis=0)
     scale = np.empty(FEATURE_SIZE)
     for name, idx in GROUPS.items():
-        group_std = max(float(np.mean(std[idx])), 1e-6)
+        group_std = max(float(np.mean(std[idx])), MIN_GROUP_STD.get(name, 1e-6))
         w = float(weights[name])
         scale[idx] = group_std / w if w > 0 else np.inf
     return mean, scale

@@ -2,8 +2,10 @@
 
 Blender's pose-bone chain (BLENDER_NOTES 2.3), with R_i the rest matrix (armature space):
     root:  Pose_i = R_i . T(loc) . R(q_i)
-    child: Pose_i = Pose_parent . (R_parent^-1 . R_i) . R(q_i)
-Rotations are quaternions (w, x, y, z). Only the root bones carry a location; bone scale is 1.
+    child: Pose_i = Pose_parent . (R_parent^-1 . R_i) . T(loc_i) . R(q_i)
+Rotations are quaternions (w, x, y, z). The root bone carries a location (root_location);
+other bones only where `locations` are given (a BVH with position channels on every joint,
+read before the skeleton is rooted at its hips: core.database.body_rooted). Bone scale is 1.
 """
 
 import numpy as np
@@ -24,11 +26,13 @@ def rest_locals(skeleton):
     return local_rot, local_pos
 
 
-def forward(skeleton, rotations, root_location, local_rest=None):
+def forward(skeleton, rotations, root_location, local_rest=None, locations=None):
     """Armature-space bone rotations and head positions.
 
     rotations: (F, B, 4) pose-bone quaternions; root_location: (F, 3) pose-bone location of
-    the root bone (bone 0). Returns (global_rot (F, B, 4), global_pos (F, B, 3)).
+    the root bone (bone 0); locations: None, or (F, B, 3) pose-bone locations of every
+    bone (bone 0's replaced by root_location). Returns (global_rot (F, B, 4), global_pos
+    (F, B, 3)).
     """
     rest_rot, rest_pos = local_rest if local_rest is not None else rest_locals(skeleton)
     frames, bones = rotations.shape[:2]
@@ -37,11 +41,14 @@ def forward(skeleton, rotations, root_location, local_rest=None):
     for i, parent in enumerate(skeleton.parents):
         if parent < 0:
             grot[:, i] = quat.mul(rest_rot[i], rotations[:, i])
-            loc = root_location if i == 0 else np.zeros((frames, 3))
+            loc = root_location if i == 0 else (np.zeros((frames, 3)) if locations is None else locations[:, i])
             gpos[:, i] = rest_pos[i] + quat.mul_vec(np.broadcast_to(rest_rot[i], (frames, 4)), loc)
         else:
             grot[:, i] = quat.mul(quat.mul(grot[:, parent], rest_rot[i]), rotations[:, i])
-            gpos[:, i] = gpos[:, parent] + quat.mul_vec(grot[:, parent], np.broadcast_to(rest_pos[i], (frames, 3)))
+            offset = np.broadcast_to(rest_pos[i], (frames, 3))
+            if locations is not None:
+                offset = offset + quat.mul_vec(np.broadcast_to(rest_rot[i], (frames, 4)), locations[:, i])
+            gpos[:, i] = gpos[:, parent] + quat.mul_vec(grot[:, parent], offset)
     return grot, gpos
 
 
@@ -60,6 +67,20 @@ def inverse(skeleton, global_rot, root_position, local_rest=None):
 def world_scale(matrix_world):
     """The uniform scale (float) of an object's world matrix (4, 4)."""
     return float(np.cbrt(np.linalg.det(np.asarray(matrix_world, dtype=np.float64)[:3, :3])))
+
+
+def locations_of(skeleton, global_rot, global_pos, local_rest=None):
+    """(F, B, 3) pose-bone locations that put every bone's head at global_pos (F, B, 3)
+    under these armature-space rotations (F, B, 4): `forward`'s `locations`."""
+    rest_rot, rest_pos = local_rest if local_rest is not None else rest_locals(skeleton)
+    out = np.empty(global_pos.shape)
+    for i, parent in enumerate(skeleton.parents):
+        if parent < 0:
+            offset = global_pos[:, i] - rest_pos[i]
+        else:
+            offset = quat.mul_vec(quat.inv(global_rot[:, parent]), global_pos[:, i] - global_pos[:, parent]) - rest_pos[i]
+        out[:, i] = quat.mul_vec(np.broadcast_to(quat.inv(rest_rot[i]), offset.shape[:-1] + (4,)), offset)
+    return out
 
 
 def to_world(matrix_world, global_rot, global_pos):

@@ -68,20 +68,50 @@ def mismatch_ahead(desired, gaits, clip_index, frames):
 
 # --- clip tags (directing: a gait mark asks for clips with its tag) -----------------------
 TAGS = ("stand", "walk", "run", "backward", "sidestep", "turn")
-NAME_WORDS = {"stand": ("stand", "idle"), "walk": ("walk",), "run": ("run", "jog"),
+NAME_WORDS = {"stand": ("stand", "idle"), "walk": ("walk",), "run": ("run", "jog", "dash", "sprint"),
               "backward": ("backward",), "sidestep": ("sidestep", "strafe"),
               "turn": ("turn", "pivot", "changedirection")}
+# Whole words of a name (between separators: _ - . space) that also ask for a gait tag.
+SEPARATE_WORDS = {"back": "backward"}
+# Style tags: every whole word of a clip's name (letters only, at least STYLE_MIN_LETTERS,
+# holding no gait word of NAME_WORDS) becomes a tag of its own ("dataset-1_walk_tired_001":
+# walk, tired), besides these, which name a library, a take or the database's mirrored
+# copies rather than a style, or a side (a mirrored copy goes the other way).
+STYLE_MIN_LETTERS = 3
+NOT_STYLES = frozenset(("dataset", "data", "take", "clip", "clips", "mocap", "motion", "capture", "anim",
+                        "animation", "action", "bvh", "fbx", "subject", "actor", "male", "female", "trial", "shot",
+                        "scene", "seq", "export", "final", "mirror", "copy", "the", "and", "with", "left", "right"))
 MOVING_SHARE_STAND = 0.5        # a clip moving less than this share of its frames is tagged stand
 DIRECTION_SHARE = 0.5           # this share of its moving frames backward (sideways): tagged backward (sidestep)
 TURN_ABOVE_RAD_S = 0.6          # heading rate (1 s average) a clip reaches somewhere: tagged turn
 
 
+def name_words(clip_name):
+    """The whole words of a clip name, lower case: split at anything but letters and digits
+    (a Blender '.001' suffix and the database's ' (mirror)' go with it)."""
+    import re
+    return [w for w in re.split(r"[^a-z0-9]+", clip_name.lower()) if w]
+
+
+def style_tags(clip_name):
+    """The style tags of a clip's name, in name order: its whole words of letters only
+    (STYLE_MIN_LETTERS or more) that hold no gait word and are not NOT_STYLES:
+    'walk_tired_001' and 'run_old_001' give ('tired',) and ('old',); 'Male2_B3_Walk' and
+    'Male2_C24_QuickSidestepLeft' give ()."""
+    gait_words = set(TAGS) | {w for words in NAME_WORDS.values() for w in words}
+    words = [w for w in name_words(clip_name) if w.isalpha() and len(w) >= STYLE_MIN_LETTERS
+             and not any(g in w for g in gait_words) and w not in SEPARATE_WORDS and w not in NOT_STYLES]
+    return tuple(dict.fromkeys(words))
+
+
 def clip_tags(clip_name, velocity_local_m_s, turn_rate_rad_s, fps):
-    """Tags (a tuple in TAGS order) of one clip from its name's words and its measured
-    root motion: velocity_local_m_s (F, 2) root-local (x forward, y left), turn_rate_rad_s
-    (F,). A clip whose name says neither walk nor run is tagged by its speed."""
+    """Tags of one clip from its name's words and its measured root motion (the gait tags
+    in TAGS order, then its style tags, style_tags): velocity_local_m_s (F, 2) root-local
+    (x forward, y left), turn_rate_rad_s (F,). A clip whose name says neither walk nor run
+    is tagged by its speed."""
     name = "".join(c for c in clip_name.lower() if c.isalnum())
     tags = {tag for tag, words in NAME_WORDS.items() if any(w in name for w in words)}
+    tags |= {SEPARATE_WORDS[w] for w in name_words(clip_name) if w in SEPARATE_WORDS}
     velocity = np.asarray(velocity_local_m_s, np.float64)
     speed = smoothed(np.linalg.norm(velocity, axis=1), SPEED_WINDOW_S * fps)
     moving = speed >= STAND_BELOW_M_S
@@ -97,7 +127,7 @@ def clip_tags(clip_name, velocity_local_m_s, turn_rate_rad_s, fps):
             tags.add("run" if np.median(speed[moving]) > RUN_ABOVE_M_S else "walk")
     if np.max(np.abs(smoothed(turn_rate_rad_s, SPEED_WINDOW_S * fps)), initial=0.0) > TURN_ABOVE_RAD_S:
         tags.add("turn")
-    return tuple(t for t in TAGS if t in tags)
+    return tuple(t for t in TAGS if t in tags) + style_tags(clip_name)
 
 
 def parse_tags(text):

@@ -14,12 +14,13 @@ from .errors import MotionMatchingError
 ROLES = ("hips", "left_upleg", "right_upleg", "left_foot", "right_foot", "left_toe", "right_toe")
 
 # Names tried per role, in order; compared after normalise_name(). {side} is 'left'/'right'
-# or 'l'/'r'. Covers ACCAD/CMU BVH, Mixamo (mixamorig:), Rigify (DEF-/ORG-, .L/.R),
-# Unreal mannequin (pelvis, thigh_l, foot_l, ball_l), and LeftAnkle/LeftToe styles.
+# or 'l'/'r'. Covers ACCAD/CMU BVH, Mixamo (mixamorig:, mixamorig1:, ...), Rigify (DEF-/ORG-,
+# .L/.R), Unreal mannequin (pelvis, thigh_l, calf_l, foot_l, ball_l), Bandai Namco
+# (UpperLeg_L, LowerLeg_L, Foot_L, Toes_L), Hip_L/Knee_L/Ankle_L and LeftAnkle/LeftToe styles.
 ROLE_PATTERNS = {
     "hips": ["hips", "hip", "pelvis", "root", "spine", "torso"],
     "upleg": ["{side}upleg", "{side}thigh", "{side}upperleg", "{side}hip", "thigh{side}", "upperleg{side}",
-              "upleg{side}", "{side}femur", "femur{side}", "{side}leg", "leg{side}"],
+              "upleg{side}", "{side}femur", "femur{side}", "{side}leg", "leg{side}", "hip{side}"],
     "foot": ["{side}foot", "foot{side}", "{side}ankle", "ankle{side}", "{side}heel", "shin{side}foot"],
     "toe": ["{side}toebase", "{side}toe", "toe{side}", "{side}toes", "toes{side}", "{side}ball", "ball{side}",
             "toebase{side}", "{side}footend", "{side}toe0", "toe0{side}"],
@@ -86,11 +87,32 @@ def _candidates(role):
     return [p.format(side=s) for p in ROLE_PATTERNS[kind] for s in SIDE_WORDS[side]]
 
 
+def find_role(names, role, normalised=None):
+    """Index of the bone of `names` that plays `role` (a ROLES name) by its name, or None."""
+    norm = normalised if normalised is not None else [normalise_name(n) for n in names]
+    return next((norm.index(c) for c in _candidates(role) if c in norm), None)
+
+
+def common_ancestor(parents, a, b):
+    """The nearest bone that is `a` or an ancestor of it and also `b` or an ancestor of `b`
+    (parents (B,) int, -1 for roots), or None when they share none."""
+    above = set()
+    while a >= 0:
+        above.add(int(a))
+        a = parents[a]
+    while b >= 0:
+        if int(b) in above:
+            return int(b)
+        b = parents[b]
+    return None
+
+
 def find_roles(names, overrides=None, parents=None):
     """Map each role in ROLES to a bone index. Raises SkeletonError naming the missing role.
 
     `overrides` maps role -> bone name and wins over detection. With `parents`, the hips
-    fall back to the root bone when no name matches.
+    fall back, when no name matches, to the bone both upper legs hang from (their nearest
+    common ancestor), else to the root bone.
     """
     overrides = overrides or {}
     norm = [normalise_name(n) for n in names]
@@ -101,14 +123,17 @@ def find_roles(names, overrides=None, parents=None):
                 raise SkeletonError(f"Bone '{overrides[role]}' given for role '{role}' is not in the armature")
             roles[role] = names.index(overrides[role])
             continue
-        tried = _candidates(role)
-        found = next((norm.index(c) for c in tried if c in norm), None)
-        if found is None and role == "hips" and parents is not None and len(parents):
-            found = int(np.flatnonzero(np.asarray(parents) < 0)[0])
+        found = find_role(names, role, norm)
         if found is None:
-            missing.append((role, tried))
+            missing.append((role, _candidates(role)))
         else:
             roles[role] = found
+    if "hips" not in roles and parents is not None and len(parents):
+        parents = np.asarray(parents)
+        legs = (roles.get("left_upleg"), roles.get("right_upleg"))
+        found = common_ancestor(parents, *legs) if None not in legs else None
+        roles["hips"] = found if found is not None else int(np.flatnonzero(parents < 0)[0])
+        missing = [m for m in missing if m[0] != "hips"]
     if missing:
         role, tried = missing[0]
         raise SkeletonError(f"No bone for role '{role}' (tried names like {', '.join(tried[:6])}); "

@@ -7,6 +7,7 @@ import bpy
 
 from .. import preferences, properties
 from ..bridge import armature, mocap, store
+from ..core import database
 from ..core.errors import MotionMatchingError
 
 
@@ -34,6 +35,16 @@ def source_armatures(context):
     return sorted(armatures, key=lambda ob: ob.name)
 
 
+def rooted_note(clips):
+    """'; root motion from ...' when the clips' armature root is not their hips
+    (core.database.body_rooted), else ''."""
+    rooted = next((c for c in clips if c.source_root), None)
+    if rooted is None:
+        return ""
+    return (f"; root motion from the hips bone '{rooted.skeleton.names[0]}', not the armature's root "
+            f"'{rooted.source_root}'")
+
+
 class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
     """Build the motion-matching database from the selected armatures, or from the Motion Database collection"""
     bl_idname = "motion_matching.build_database"
@@ -46,9 +57,10 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.motion_matching
+        overrides = properties.role_overrides(settings)
         try:
             obs = source_armatures(context)
-            clips = [armature.read_clip(ob, context.scene) for ob in obs]
+            clips = [armature.read_clip(ob, context.scene, role_overrides=overrides) for ob in obs]
         except MotionMatchingError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
@@ -59,7 +71,7 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
         try:
             db, cached, cache_error = store.load_or_build(
                 clips, cache_dir, settings.database_fps, settings.use_mirror,
-                properties.feature_weights(settings), properties.role_overrides(settings),
+                properties.feature_weights(settings), overrides,
                 progress=lambda f: wm.progress_update(int(100 * f)))
         except MotionMatchingError as e:
             self.report({'ERROR'}, str(e))
@@ -72,8 +84,12 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
                                     f"{db.nbytes / 2**20:.1f} MiB, built {time.strftime('%H:%M')}")
         if cache_error or cache_warning:
             self.report({'WARNING'}, f"Database built, but {cache_error or cache_warning}")
+        still = database.locomotion_warning(db)
+        if still:
+            self.report({'WARNING'}, f"Database built, but {still}")
         self.report({'INFO'}, f"Motion database {'loaded from cache' if cached else 'built'}: {len(obs)} clips, "
-                              f"{db.candidate_count} candidate frames at {db.fps:g} Hz in {seconds:.2f} s")
+                              f"{db.candidate_count} candidate frames at {db.fps:g} Hz in {seconds:.2f} s"
+                              f"{rooted_note(clips)}")
         return {'FINISHED'}
 
 

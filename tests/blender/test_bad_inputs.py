@@ -14,7 +14,8 @@ A new bad input is one `Row`:
   (level, message) itself (see `run_cli`); operator rows return nothing and their
   report is read: an ERROR report raises RuntimeError, a WARNING is printed.
 - words: the key words the message must hold, all of them, case-insensitive.
-- level: 'ERROR' (refused) or 'WARNING' (done, but the user is told what is wrong).
+- level: 'ERROR' (refused), 'WARNING' (done, but the user is told what is wrong) or
+  'INFO' (an input that used to break, now read as it is meant: the report says how).
 - unchanged: the scene must be as before act (objects, actions and their keys, the
   target's action, collections, Grease Pencils, the database key). A WARNING row whose
   result is kept sets it False.
@@ -283,6 +284,39 @@ def add_cube(name="Cube"):
     return ob
 
 
+def static_root_walk(t, name="Static_Walk.bvh"):
+    """The walk under a root joint that never moves, with position channels on every joint
+    (Bandai Namco's layout: the moving body is the root's child), in the row's temp dir."""
+    import bvh_dialects
+    return bvh_dialects.write(bvh_dialects.static_root(bvh_dialects.read(WALK)), t.tmp_path / name)
+
+
+def walk_without_legs(t):
+    import bvh_dialects
+    return bvh_dialects.write(bvh_dialects.without(bvh_dialects.read(WALK), {"LeftUpLeg", "RightUpLeg"}),
+                              t.tmp_path / "No_Legs.bvh")
+
+
+def in_place(lines, motion):
+    """A walk_with edit: the root's X and Z position channels held at the first frame's
+    (a walk exported "In Place")."""
+    rows = [line.split() for line in lines[motion + 3:]]
+    first = rows[0]
+    return lines[:motion + 3] + [" ".join([first[0], row[1], first[2]] + row[3:]) for row in rows]
+
+
+def import_and_build_static_root(t):
+    import_clips(static_root_walk(t))
+    select()
+    build(t)
+
+
+def setup_static_root_hips_by_hand(t):
+    import_clips(static_root_walk(t))
+    t.settings.bone_hips = "joint_Root"          # the Hips role set by hand onto the floor joint
+    select()
+
+
 def setup_missing_role(t):
     import_clips(WALK)
     ob = bpy.data.objects["Male2_B9_WalkTurnLeft90"]
@@ -392,6 +426,11 @@ ROWS = [
         ("bad.bvh", "over the 2 gb limit", "split it")),
     Row("import_blender_importer_fails", 'empty', nothing, import_with_failing_importer,
         ("blender's bvh importer failed on", "bad.bvh")),
+    Row("import_bvh_without_legs", 'empty', nothing, lambda t: with_good(t, walk_without_legs(t)),
+        ("no_legs.bvh' has no legs", "upper legs and feet", "whole body")),
+    Row("import_root_never_moves_while_its_child_does", 'empty', nothing, import_and_build_static_root,
+        ("built", "root motion from the hips bone 'hips'", "not the armature's root 'joint_root'"),
+        level='INFO', unchanged=False),
     # --- Build --------------------------------------------------------------------------
     Row("build_nothing", 'empty', nothing, build, ("no motion to build from",)),
     Row("build_mesh_selected", 'empty',
@@ -407,6 +446,12 @@ ROWS = [
     Row("build_clips_of_different_skeletons", 'empty',
         lambda t: (import_clips(WALK, CMU_CLIP), select()), build, ("has another skeleton than", "missing bones")),
     Row("build_missing_role", 'empty', setup_missing_role, build, ("no bone for role 'left_toe'",)),
+    Row("build_root_never_moves_and_is_set_as_the_hips", 'empty', setup_static_root_hips_by_hand, build,
+        ("named as walks or runs hold almost no root motion", "'joint_root'", "bone 'hips' moves",
+         "set bone roles > hips to 'hips'")),
+    Row("build_walks_exported_in_place", 'empty',
+        lambda t: (import_clips(t.bvh("Walk_InPlace.bvh", t.walk_with(in_place))), select()), build,
+        ("'walk_inplace' (0.", "hold almost no root motion", "exported 'in place'", "with root motion")),
     Row("build_nan_key", 'empty', setup_key("].location", 0, 29, lambda v: float("nan")), build,
         ("clip 'male2_b9_walkturnleft90'", "nan or infinite root location at frame 30")),
     Row("build_root_jump_key", 'empty', setup_key("].location", 0, 49, lambda v: v + 1000.0), build,

@@ -229,3 +229,85 @@ def test_running_out_of_memory_in_a_build_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(database, "_clip_rows", no_memory)
     with pytest.raises(database.DatabaseError, match=r"Not enough memory to build a database of 1 clips"):
         database.build([_clip()])
+
+
+# --- BVH dialects (issue 23 item 3): units, up axis and the body's root from the posed skeleton --
+
+BANDAI = DATA.parents[1].parent / "shared" / "data" / "mocap" / "bandai_dataset1"   # CC BY-NC: tests only
+
+
+def test_a_static_root_above_the_hips_and_6_channels_everywhere_read_as_the_plain_file(tmp_path):
+    """The walk under a root joint that never moves, every joint with position channels
+    (Bandai Namco's layout): the same units, hips, hip height and body motion as the walk;
+    before, the units were refused ("no joint below its root")."""
+    import bvh_dialects
+    plain = bvh.read_header(str(WALK))
+    path = bvh_dialects.write(bvh_dialects.static_root(plain), tmp_path / "static_root.bvh")
+    header = bvh.read_header(str(path))
+    assert header.joint_names[:2] == ["joint_Root", "Hips"] and all(len(c) == 6 for c in header.channels)
+    np.testing.assert_allclose(header.motion[:, :6], 0.0)
+    assert bvh.detect_unit(header) == ("centimetres", 0.01)
+    found = bvh.stature(header)
+    assert (found.up_axis, header.joint_names[found.hips], found.legs) == (1, "Hips", True)
+    assert found.hip_height == pytest.approx(bvh.stature(plain).hip_height, abs=1e-3)
+    np.testing.assert_allclose(bvh.posed_positions(header)[0][:, 1:], bvh.posed_positions(plain)[0], atol=1e-4)
+    # The body's motion (the jump check's) is the hips', not the motionless root's.
+    np.testing.assert_allclose(bvh.body_root_positions(header), plain.motion[:, :3], atol=1e-4)
+    bvh.check_motion(str(path), header, 0.01, 30.0)
+    bvh.check_legs(str(path), header)
+
+
+def test_a_z_up_file_is_found_z_up_with_the_same_units(tmp_path):
+    import bvh_dialects
+    plain = bvh.read_header(str(WALK))
+    header = bvh.read_header(str(bvh_dialects.write(bvh_dialects.z_up(plain), tmp_path / "z_up.bvh")))
+    found = bvh.stature(header)
+    assert found.up_axis == 2 and bvh.detect_unit(header) == ("centimetres", 0.01)
+    assert found.hip_height == pytest.approx(bvh.stature(plain).hip_height, abs=1e-3)
+    np.testing.assert_allclose(bvh.posed_positions(header)[0],
+                               bvh.posed_positions(plain)[0] @ bvh_dialects.Y_TO_Z_UP.T, atol=1e-3)
+
+
+def test_units_come_from_the_posed_skeleton_not_the_rest_pose(tmp_path):
+    """Units from the hips above the toes as captured: a file whose root OFFSET puts it on
+    the floor and whose rest pose holds the legs sideways reads as the walk does."""
+    import bvh_dialects
+    plain = bvh.read_header(str(WALK))
+    header = bvh_dialects.static_root(plain)
+    # Measured in the rest pose from the root (on the floor now), nothing lies below it.
+    pos, ends = bvh.rest_positions(header)
+    assert -np.min(np.concatenate([pos, ends])[:, 1]) < 0.05 * bvh.stature(header).hip_height
+    for factor, unit in ((1.0, "centimetres"), (0.01, "metres"), (1 / 2.54, "inches")):
+        scaled = bvh_dialects.write(bvh_dialects.scaled(header, factor), tmp_path / f"s{factor}.bvh")
+        assert bvh.detect_unit(bvh.read_header(str(scaled)))[0] == unit
+
+
+def test_a_bvh_without_legs_is_refused_saying_so(tmp_path):
+    import bvh_dialects
+    plain = bvh.read_header(str(WALK))
+    path = bvh_dialects.write(bvh_dialects.without(plain, {"LeftUpLeg", "RightUpLeg"}), tmp_path / "no_legs.bvh")
+    header = bvh.read_header(str(path))
+    assert not bvh.stature(header).legs
+    with pytest.raises(bvh.BVHError, match=r"'.*no_legs.bvh' has no legs: no joints named as upper legs and feet"):
+        bvh.check_legs(str(path), header)
+    # Legs under names no pattern knows still hang below the hips: not refused for that.
+    renamed = bvh_dialects.write(bvh_dialects.renamed(plain, {"LeftUpLeg": "Bein_Links", "RightUpLeg": "Bein_Rechts",
+                                                              "LeftFoot": "Fuss_L", "RightFoot": "Fuss_R"}),
+                                 tmp_path / "renamed.bvh")
+    bvh.check_legs(str(renamed), bvh.read_header(str(renamed)))
+
+
+@pytest.mark.skipif(not BANDAI.is_dir(), reason="the Bandai Namco dataset is not in ../shared")
+def test_the_bandai_namco_files_read_in_centimetres_with_their_hips():
+    for path in sorted(BANDAI.glob("*.bvh")):
+        header = bvh.read_header(str(path))
+        found = bvh.stature(header)
+        assert bvh.detect_unit(header)[0] == "centimetres", path.name
+        assert (header.joint_names[0], header.joint_names[found.hips], found.up_axis) == ("joint_Root", "Hips", 1)
+        assert 0.75 < found.hip_height * 0.01 < 0.95, (path.name, found.hip_height)
+        # The body travels: its hips under a root that stays on the floor (17 files), or, in
+        # the library's few short clips of another export, under a root that travels itself.
+        moved = np.linalg.norm(np.ptp(bvh.body_root_positions(header)[:, [0, 2]], axis=0)) * 0.01
+        assert moved > 0.5, path.name
+    static = [p.name for p in BANDAI.glob("*.bvh") if not np.any(bvh.read_header(str(p)).motion[:, :6])]
+    assert len(static) == 17, static
