@@ -47,7 +47,7 @@ print("READ_BACK " + json.dumps({
     "body_vertices": len(body.data.vertices), "groups": weighted, "action": action.name,
     "frames": frames.tolist(), "hips": hips[:, 0].tolist(), "tips": tips.tolist(),
     "lowest": harness.read_back_mesh_lowest(body, frames).tolist(), "centres": centres,
-    "hidden": body.hide_render or body.hide_viewport,
+    "hidden": body.hide_render or body.hide_viewport, "fps": bpy.context.scene.render.fps,
     "stand": [(rig.matrix_world @ rig.data.bones[t].tail_local).z for t in ("toe.L", "toe.R")]}))
 """
 
@@ -62,7 +62,7 @@ def demo(tmp_path_factory):
                           capture_output=True, text=True, timeout=600, env=env, cwd=str(REPO_DIR))
     assert done.returncode == 0, done.stderr[-3000:]
     read = subprocess.run([sys.executable, "-c", READ_BACK, str(REPO_DIR), str(out / "demo.blend")],
-                          capture_output=True, text=True, timeout=300, env=env, cwd=str(REPO_DIR))
+                          capture_output=True, text=True, timeout=300, cwd=str(REPO_DIR))
     line = next((x for x in read.stdout.splitlines() if x.startswith("READ_BACK ")), None)
     assert read.returncode == 0 and line, read.stderr[-3000:]
     return done.stdout, json.loads(line[len("READ_BACK "):]), out / "demo_preview" / "preview_sheet.png"
@@ -95,7 +95,7 @@ def test_the_demo_body_walks_with_the_baked_rig_its_soles_on_the_floor(demo):
     _, read, _ = demo
     tips, lowest = np.array(read["tips"]), np.array(read["lowest"])
     hips = np.array(read["hips"])
-    fps = 24.0
+    fps = float(read["fps"])
     speed = np.linalg.norm(np.diff(tips[..., :2], axis=0), axis=-1) * fps
     planted = np.zeros(tips.shape[:2], bool)
     planted[1:] = (speed < PLANTED_SPEED_M_S) & (tips[1:, :, 2] < np.array(read["stand"]) + CONTACT_HEIGHT_M)
