@@ -1,6 +1,6 @@
 """Paths drawn the way animators draw them (issue 24), baked through the operator on the
 bundled ACCAD database and read back from Blender (frame_set) at 30 fps: a pause held in
-the stroke, running curves, a timing mark at the path's end, gait and facing marks."""
+the stroke, a timing mark at the path's end, gait and facing marks."""
 
 import bpy
 import numpy as np
@@ -69,19 +69,10 @@ def test_a_pause_drawn_into_the_stroke_stands_and_its_joins_do_not_pop(addon, wo
     assert result.simulation.arrived
 
 
-def straight(addon, world, length_m):
-    """An untimed straight path of length_m in front of the character (no marks)."""
-    x = np.linspace(0.0, length_m, int(length_m * 20) + 1)
-    return drawn(addon, world, np.c_[x, np.zeros_like(x)], None)
-
-
-def add_marks(ob, marks):
-    """Marks through the operator (at a distance), then their settings: [(distance, {prop: value})]."""
-    for distance, values in marks:
-        assert bpy.ops.motion_matching.add_mark(distance=distance) == {'FINISHED'}
-        mark = next(m for m in ob.motion_matching_marks if abs(m.distance - distance) < 1e-6)
-        for name, value in values.items():
-            setattr(mark, name, value)
+def straight(addon, world, length_m, marks=()):
+    """An untimed straight path of length_m in front of the character with `marks`
+    [(distance, {prop: value})] added through the operator (bench_directing.straight)."""
+    return bench_directing.straight(addon, harness, world[0], length_m, marks, name="Suite Path")
 
 
 @pytest.fixture
@@ -101,8 +92,7 @@ def test_a_timing_mark_at_the_path_end_is_met_on_time(addon, world, constant_spe
     """A 16 m walk with a timing mark at its end at frame 260: the character comes to a
     stand at the mark's point at that frame (within 2 frames and 20 cm), not before."""
     _, db, _ = world
-    ob = straight(addon, world, 16.0)
-    add_marks(ob, [(16.0, dict(frame=END_MARK_FRAME))])
+    straight(addon, world, 16.0, [(16.0, dict(frame=END_MARK_FRAME))])
     heads, result = bake_read_back(addon, world)
     hips = heads[:, db.roles["hips"], :2]
     start = bpy.context.scene.motion_matching.frame_start
@@ -131,11 +121,10 @@ def test_gait_and_facing_marks_still_arrive(addon, world, facing, constant_speed
     side, to the end. The clips can do each: the bake arrives at the path's end, and the
     keyed hips stay on the path."""
     target, db, _ = world
-    ob = straight(addon, world, 12.0)
     car = bench_directing.car_beside(addon, harness, target, "Side Empty", along_m=MARK_AT_M, left_m=3.0) \
         if mark.get('facing_mode') == 'TARGET' else None
     try:
-        add_marks(ob, [(MARK_AT_M, dict(mark, facing_target=car) if car else mark)])
+        straight(addon, world, 12.0, [(MARK_AT_M, dict(mark, facing_target=car) if car else mark)])
         heads, result = bake_read_back(addon, world)
     finally:
         if car is not None:
@@ -149,8 +138,7 @@ def test_gait_and_facing_marks_still_arrive(addon, world, facing, constant_speed
 def test_a_gait_its_clips_cannot_travel_at_is_refused_before_the_bake(addon, world, constant_speed):
     """A sidestep from 3 m whose timing at the end of a 12 m path (7 s) asks for over
     2 m/s (the sidestep clips go up to 1.7 m/s): refused with the reason, nothing baked."""
-    ob = straight(addon, world, 12.0)
-    add_marks(ob, [(MARK_AT_M, dict(gait='SIDESTEP')), (12.0, dict(frame=1 + 7 * FPS))])
+    straight(addon, world, 12.0, [(MARK_AT_M, dict(gait='SIDESTEP')), (12.0, dict(frame=1 + 7 * FPS))])
     actions = len(bpy.data.actions)
     with pytest.raises(RuntimeError, match=r"Mark 1 asks for gait 'SIDESTEP' from 3\.0 m, but the timing of mark 2 "
                                            r"\(frame 211\) needs \d\.\d m/s there; the clips of that gait travel at "
