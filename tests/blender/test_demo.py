@@ -116,3 +116,29 @@ def test_the_demo_preview_sheet_is_written(demo):
     log, _, sheet = demo
     assert sheet.is_file() and sheet.stat().st_size > 20_000, sheet
     assert "preview: " in log and "BLENDER_WORKBENCH" in log, log[-2000:]
+
+
+def test_the_demo_character_stands_in_its_modelled_pose_on_the_floor(addon, scene):
+    """bridge.staging.demo_character alone: the FBX convention leaves the world pose the
+    meta-rig's (its hips at 1.01 m, toe tips 1.7 cm up), the body's soles touch the floor
+    under it and reach up to the head (1.98 m), every vertex weighted to bones summing to 1,
+    and the T-pose action on the rig."""
+    import importlib
+    import bpy
+    from benchmarks import harness
+    staging = importlib.import_module(f"{addon.__name__}.bridge.staging")     # the batch bake's own module
+    rig, body = staging.demo_character(scene, "Demo")
+    m = np.array(rig.matrix_world)
+    assert np.allclose(m[:3, :3], [[0.01, 0, 0], [0, 0, -0.01], [0, 0.01, 0]], atol=1e-9), m
+    hips = rig.matrix_world @ rig.pose.bones["spine"].head
+    toe = rig.matrix_world @ rig.pose.bones["toe.L"].tail
+    assert np.allclose(hips, (0.0, 0.055, 1.01), atol=2e-3) and abs(toe.z - 0.0167) < 1e-3, (hips, toe)
+    assert rig.animation_data.action.name == "Demo|TPose" and body.parent == rig
+    lowest = harness.read_back_mesh_lowest(body, [1])[0]
+    evaluated = body.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    top = max((evaluated.matrix_world @ v.co).z for v in evaluated.data.vertices)
+    assert abs(lowest) < 1e-3 and 1.95 < top < 2.05, (lowest, top)
+    totals = np.zeros(len(body.data.vertices))
+    for v in body.data.vertices:
+        totals[v.index] = sum(g.weight for g in v.groups)
+    assert np.allclose(totals, 1.0, atol=1e-6), (totals.min(), totals.max())
