@@ -24,6 +24,7 @@ LANDING_FOLLOWS_SHIFT = 0.25  # a foot lands this share of the body's move towar
 HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about its toe tip (heel up)
 HEEL_RAISE_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of that turn
 KNEE_POLE_SMOOTHING_FRAMES = 2.0  # Gaussian sigma of the knee's direction (see _knee_pole)
+KNEE_POLE_MIN_M = 0.03         # the knee's direction points at least this far toward the foot's
 HIPS_SHIFT_PASSES = 3          # the locks move with the body: solved again this many times
 CONTINUE_EASE_IN_S = 0.5       # continuing animation before the bake: the lock eases in over this
 
@@ -149,12 +150,19 @@ def _heel_raise(hip, ankle, tip, reach, contact):
     return turn, tip + quat.mul_vec(turn, to_ankle)
 
 
-def _knee_pole(gpos, chain):
+def _knee_pole(skeleton, gpos, grot, chain):
     """(F, 3) where the knee points: the animation's bend (knee off the hip-ankle line),
     averaged over a few frames, so that a nearly straight leg, whose own bend direction is
-    noise, does not flip its knee around when the lock bends it."""
-    upleg, knee, foot, _ = chain
+    noise, does not flip its knee around when the lock bends it; and never less than
+    KNEE_POLE_MIN_M toward where the foot points (a captured leg held straight or a little
+    past it would otherwise send the knee backward, in one frame, when the lock bends it)."""
+    upleg, knee, foot, toe = chain
     bend = gpos[:, knee] - 0.5 * (gpos[:, upleg] + gpos[:, foot])
+    forward = toe_tip(skeleton, chain, grot, gpos) - gpos[:, foot]
+    forward[:, 2] = 0.0
+    forward /= np.maximum(np.linalg.norm(forward, axis=1, keepdims=True), 1e-9)
+    ahead = np.sum(bend * forward, axis=1)
+    bend = bend + forward * np.maximum(KNEE_POLE_MIN_M - ahead, 0.0)[:, None]
     return gaussian_smooth(bend, KNEE_POLE_SMOOTHING_FRAMES)
 
 
@@ -269,7 +277,7 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         turn, ankle_target = _heel_raise(gpos[:, upleg], ankle_target, tip_target,
                                          _reach_m(gpos, upleg, knee, foot), contacts[:, chains.index(chain)])
         new_up, new_knee = ik.two_bone_ik(gpos[:, upleg], gpos[:, knee], gpos[:, foot], ankle_target,
-                                          grot[:, upleg], grot[:, knee], pole_dir=_knee_pole(gpos, chain),
+                                          grot[:, upleg], grot[:, knee], pole_dir=_knee_pole(skeleton, gpos, grot, chain),
                                           soft_m=ik.SOFT_REACH_M)
         foot_global = quat.mul(turn, grot[:, foot])
         parent_of_up = skeleton.parents[upleg]

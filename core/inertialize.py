@@ -75,7 +75,9 @@ class PoseSpace:
         a, b = _prev_rows(db, rows), _next_rows(db, rows)
         g = self.globals(np.concatenate([rows, a, b]))
         span = np.maximum(b - a, 1) / db.fps
-        w = quat.to_scaled_angle_axis(quat.mul(g[2 * k:], quat.inv(g[k:2 * k]))) / span[:, None, None]
+        # The shortest turn: a bone whose rotation passes its half turn flips its quaternion
+        # sign between neighbouring frames (rests far from the capture's, an FBX import's).
+        w = quat.to_scaled_angle_axis(quat.abs(quat.mul(g[2 * k:], quat.inv(g[k:2 * k])))) / span[:, None, None]
         v = (db.bone0_position[b] - db.bone0_position[a]) / span[:, None]
         return g[:k], w, v
 

@@ -718,12 +718,26 @@ def differs_only_in_rest(reference, other, tolerance_m=1e-3):
     return bool(np.all(np.abs(lengths[0] - lengths[1]) <= tolerance_m))
 
 
+def twist_about(q, axis):
+    """(..., 4) the twist part of rotations q (..., 4) about unit axes (..., 3) (swing-twist
+    decomposition); the identity where q holds no turn about the axis."""
+    along = np.sum(q[..., 1:] * axis, axis=-1, keepdims=True) * axis
+    twist = np.concatenate([q[..., :1], along], axis=-1)
+    norm = np.linalg.norm(twist, axis=-1, keepdims=True)
+    return np.where(norm > 1e-9, twist / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0, 0.0]))
+
+
 def _rest_alignment(reference, r_rot, r_pos, source, s_rot, s_pos):
     """(B, 4) per bone the world rotation that turns the reference's rest onto the source's:
     over its children's offsets (the best rotation, Kabsch, for two or more; the shortest
-    arc for one), over its y axis for a leaf."""
+    arc for one), over its y axis for a leaf. Where one direction is all there is (one
+    child, a leaf), the turn about it is the one between the two rests' own axes: each
+    clip of a capture exported to FBX alone comes back with its own bone rolls, and a roll
+    left to the shortest arc differs from clip to clip (a transition between two clips
+    then blends a twist of up to a half turn, which swings the limb below)."""
     y = np.array([0.0, 1.0, 0.0])
     out = ik.minimal_rotation(quat.mul_vec(r_rot, y), quat.mul_vec(s_rot, y))
+    axis = quat.mul_vec(s_rot, y)
     for i in range(reference.bone_count):
         children = np.flatnonzero(reference.parents == i)
         a, b = r_pos[children] - r_pos[i], s_pos[children] - s_pos[i]
@@ -731,10 +745,16 @@ def _rest_alignment(reference, r_rot, r_pos, source, s_rot, s_pos):
         a, b = a[keep], b[keep]
         if len(a) == 1:
             out[i] = ik.minimal_rotation(a[0] / np.linalg.norm(a[0]), b[0] / np.linalg.norm(b[0]))
+            axis[i] = b[0] / np.linalg.norm(b[0])
         elif len(a) >= 2:
             u, _, vt = np.linalg.svd(b.T @ a)
             d = np.sign(np.linalg.det(u @ vt))
             out[i] = quat.from_matrix(u @ np.diag([1.0, 1.0, d]) @ vt)
+            axis[i] = 0.0          # fully determined: no twist left to choose
+    # The rest's roll: the source rest's turn from the aligned reference rest, about the axis.
+    residual = quat.abs(quat.mul(s_rot, quat.inv(quat.mul(out, r_rot))))
+    free = np.linalg.norm(axis, axis=-1) > 0.5
+    out[free] = quat.mul(twist_about(residual[free], axis[free]), out[free])
     return out
 
 

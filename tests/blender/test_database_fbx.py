@@ -15,17 +15,22 @@ from conftest import ACCAD_DIR, scene_snapshot
 CLIPS = ("Male2_A1_Stand.bvh", "Male2_B3_Walk.bvh", "Male2_B9_WalkTurnLeft90.bvh")
 
 
-def fbx_round_trip(addon, folder):
-    """The clips imported from BVH, each exported to FBX alone, imported back into the
-    database collection; returns the re-imported armatures."""
-    obs = harness.import_clips_outside([ACCAD_DIR / f for f in CLIPS])
+def fbx_round_trip(addon, folder, clips=CLIPS):
+    """The clips imported from BVH, each exported to FBX alone at its own frame rate,
+    imported back into the database collection; returns the re-imported armatures. Blender's
+    FBX importer sets the scene's frame rate to the file's, which the build would read as the
+    clip's: it is kept on each armature (as Import Mocap keeps a BVH's) and the scene put
+    back to the database's 30 fps."""
+    obs = harness.import_clips_outside([ACCAD_DIR / f for f in clips])
     scene = bpy.context.scene
+    fps_prop = addon.bridge.armature.SOURCE_FPS_PROP
     for ob in obs:
         bpy.ops.object.select_all(action='DESELECT')
         ob.select_set(True)
         bpy.context.view_layer.objects.active = ob
         start, end = ob.animation_data.action.frame_range
         scene.frame_start, scene.frame_end = int(start), int(end)
+        scene.render.fps, scene.render.fps_base = int(round(float(ob[fps_prop]))), 1.0
         bpy.ops.export_scene.fbx(filepath=os.path.join(folder, ob.name + ".fbx"), use_selection=True,
                                  bake_anim=True, add_leaf_bones=False, bake_anim_use_all_actions=False,
                                  bake_anim_use_nla_strips=False)
@@ -41,9 +46,11 @@ def fbx_round_trip(addon, folder):
                 coll.objects.unlink(ob)
             if ob.type == 'ARMATURE':
                 collection.objects.link(ob)
+                ob[fps_prop] = scene.render.fps / scene.render.fps_base
                 armatures.append(ob)
             else:
                 bpy.data.objects.remove(ob)
+    scene.render.fps, scene.render.fps_base = 30, 1.0
     bpy.ops.object.select_all(action='DESELECT')
     return armatures
 
@@ -116,3 +123,27 @@ def test_clips_imported_rotated_and_scaled_give_the_features_of_the_clips_applie
     assert np.abs(plain[1] - converted[1]).max() < 1e-3
     assert np.abs(plain[2] - converted[2]).max() < 1e-3, np.abs(plain[2] - converted[2]).max()
     assert np.mean(plain[3] == converted[3]) > 0.99
+
+
+TURNS = ("Male2_A1_Stand.bvh", "Male2_B3_Walk.bvh", "Male2_B9_WalkTurnLeft90.bvh", "Male2_B10_WalkTurnLeft45.bvh",
+         "Male2_B14_WalkTurnRight45.bvh", "Male2_B16_WalkTurnChange.bvh")
+
+
+@pytest.mark.parametrize("path_name", ["s_curve", "circle_r4"])
+def test_a_database_of_fbx_round_tripped_clips_bakes_without_pops(addon, scene, tmp_path, path_name):
+    """Walks and turns, each exported to FBX and imported back (every clip's bone rolls come
+    back its own), baked along curves: no joint pops (largest acceleration relative to the
+    hips within the limit). Each clip's bones converted onto the first clip's with the roll
+    left to the shortest arc made transitions blend twists of up to a half turn, and a
+    straightened captured knee bent backward under the foot lock."""
+    fbx_round_trip(addon, str(tmp_path), TURNS)
+    bpy.ops.motion_matching.build_database()
+    target = harness.make_character()
+    target.animation_data_clear()
+    for pb in target.pose.bones:
+        pb.location, pb.rotation_euler, pb.rotation_quaternion = (0, 0, 0), (0, 0, 0), (1, 0, 0, 0)
+    scene.motion_matching.direction_mode = 'TANGENT'
+    harness.suite_path(addon, path_name, target)
+    figures = harness.bake(addon).figures
+    assert figures["max_joint_acceleration_m_s2"] <= goals.MAX_JOINT_ACCELERATION_M_S2, figures
+    assert figures["end_distance_m"] <= goals.END_DISTANCE_M, figures

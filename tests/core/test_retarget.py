@@ -469,3 +469,35 @@ def test_a_rigify_bone_map_takes_deformation_bones_as_the_controls_that_drive_th
     assert found == retarget.RIGIFY_CONTROLS
     with pytest.raises(retarget.RetargetError, match="Rigify rig.*'thigh_fk.L'.*DEF- or ORG-.*Bone Map"):
         retarget.detect_body_map(names, parents, {"left_thigh": "MCH-thigh_ik.L"})
+
+
+def _chain(rests):
+    """A three-bone chain (root, a one-child bone, a leaf) along +y with rest rotations
+    `rests` (3, 4): the same skeleton, its bones rolled as `rests` says."""
+    rest = np.tile(np.eye(4), (3, 1, 1))
+    for i in range(3):
+        rest[i, :3, :3] = quat.to_matrix(rests[i])
+        rest[i, :3, 3] = (0.0, 0.3 * i, 1.0)
+    return Skeleton(["a", "b", "c"], np.array([-1, 0, 1]), rest, np.array([0.3, 0.3, 0.1]))
+
+
+def test_a_clip_whose_bones_are_rolled_otherwise_keeps_its_bones_world_rotations():
+    """Each clip of one capture exported to FBX alone comes back with its own bone rolls:
+    converted onto the first clip's skeleton (to_reference_skeleton), every bone keeps the
+    source's world rotation, roll included, where one direction is all that aligns it (a
+    bone with one child, a leaf). With the roll left to the shortest arc the one-child bone
+    and the leaf were turned 120 and 70 degrees about themselves (a transition between two
+    clips then blended that twist and swung the limb below)."""
+    y = np.array([0.0, 1.0, 0.0])
+    reference = _chain(quat.normalize(np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))))
+    rolled = quat.from_axis_angle(np.tile(y, (3, 1)), np.radians([0.0, 120.0, 70.0]))
+    source = _chain(rolled)
+    rng = np.random.default_rng(3)
+    rotations = quat.normalize(np.tile([1.0, 0.0, 0.0, 0.0], (20, 3, 1)) + 0.3 * rng.normal(size=(20, 3, 4)))
+    root = rng.normal(size=(20, 3)) * 0.1
+    out_rot, out_loc = retarget.to_reference_skeleton(source, np.eye(4), rotations, root, reference, np.eye(4))
+    s_rot, s_pos = fk.forward(source, rotations, root)
+    r_rot, r_pos = fk.forward(reference, out_rot, out_loc)
+    assert np.abs(r_pos - s_pos).max() < 1e-9
+    angle = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(r_rot * s_rot, axis=-1)), 0.0, 1.0)))
+    assert angle.max() < 1e-4, angle.max(axis=0)

@@ -196,3 +196,26 @@ def test_planted_toes_stay_put_while_the_root_is_pulled_away():
     # little more than the sway itself makes them.
     hips = lambda b: np.abs(np.diff(b.world_positions[:, 0], 2, axis=0)).max() * 30.0 ** 2
     assert hips(locked) < hips(baked) + 15.0, (hips(baked), hips(locked))
+
+
+def test_the_knee_points_where_the_foot_points_when_the_captured_leg_is_straight():
+    """core.footlock's knee direction: a captured leg held straight whose knee passes a
+    centimetre behind its hip-ankle line (the animation's bend turns round, as a knee
+    locked straight does) still bends its knee forward, where the foot points, when the
+    lock bends it; before, the knee went from front to back in one frame (a 250 m/s^2 pop
+    on an FBX round-tripped database's stand)."""
+    from core import footlock
+    from core.skeleton import Skeleton
+    n = 40
+    rest = np.tile(np.eye(4), (4, 1, 1))
+    skeleton = Skeleton(["upleg", "knee", "foot", "toe"], np.array([-1, 0, 1, 2]), rest,
+                        np.array([0.45, 0.45, 0.1, 0.05]))
+    behind = np.linspace(0.01, -0.01, n)                # the bend turns round through straight
+    gpos = np.zeros((n, 4, 3))
+    gpos[:, 1] = np.stack([behind, np.zeros(n), np.full(n, -0.45)], axis=1)
+    gpos[:, 2] = (0.0, 0.0, -0.9)
+    gpos[:, 3] = (0.1, 0.0, -0.95)
+    # The toe bone (along its y) points +x: the foot points +x.
+    grot = np.tile(quat.from_axis_angle(np.array([0.0, 0.0, 1.0]), -np.pi / 2), (n, 4, 1))
+    pole = footlock._knee_pole(skeleton, gpos, grot, (0, 1, 2, 3))
+    assert np.all(pole[:, 0] >= 0.5 * footlock.KNEE_POLE_MIN_M), pole[:, 0].min()
