@@ -309,8 +309,8 @@ def report_lines(section):
     if not section or "rows" not in section:
         lines.append(f"Not measured: {(section or {}).get('error', 'not run')}")
         return lines
-    lines += ["Operator bakes along straight paths with marks (Constant speed); timing on the matched root, the "
-              "rest read back from Blender. Timings are noisy on a shared machine.", "",
+    lines += ["Operator bakes along straight paths with marks (Constant speed; the drawn pauses at Drawn speed); "
+              "timing on the matched root, the rest read back from Blender. Timings are noisy on a shared machine.", "",
               "| Target | Measured | Limit | Met |", "|---|---|---|---|"]
     for target, measured, limit, op, met in section["rows"]:
         lines.append(f"| {target} | {measured:.2f} | {op} {limit:g} | {'yes' if met else 'no'} |")
