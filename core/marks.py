@@ -276,8 +276,8 @@ def check_gait_speeds(path, marks, speed, piece, timing, ranges, margin=GAIT_SPE
         else:
             continue
         raise MarkError(f"Mark {mark.number} asks for gait '{mark.gait}' from {mark.distance_m:.1f} m, but the timing "
-                        f"of mark {timing.number} (frame {timing.frame}) needs {needs:.1f} m/s there; the clips of that "
-                        f"gait travel at {slowest:.1f}-{fastest:.1f} m/s: {advice}, or pick another gait")
+                        f"of mark {timing.number} (frame {timing.frame}) needs {needs:.1f} m/s there; the clips of "
+                        f"that gait travel at {slowest:.1f}-{fastest:.1f} m/s: {advice}, or pick another gait")
 
 
 def arrival_errors(path_s, fps, marks, frame_start, scene_fps, positions_xy=None, path=None):
