@@ -37,12 +37,18 @@ def source_armatures(context):
 
 def rooted_note(clips):
     """'; root motion from ...' when the clips' armature root is not their hips
-    (core.database.body_rooted), else ''."""
+    (core.database.body_rooted), '; ... retargeted ...' for clips of another library's
+    skeleton (core.database.retargeted), else ''."""
+    note = ""
     rooted = next((c for c in clips if c.source_root), None)
-    if rooted is None:
-        return ""
-    return (f"; root motion from the hips bone '{rooted.skeleton.names[0]}', not the armature's root "
-            f"'{rooted.source_root}'")
+    if rooted is not None:
+        note += (f"; root motion from the hips bone '{rooted.skeleton.names[0]}', not the armature's root "
+                 f"'{rooted.source_root}'")
+    others = [k for members in database.other_libraries(clips).values() for k in members] if clips else []
+    if others:
+        note += (f"; {len(others)} clip(s) of another skeleton ('{clips[others[0]].name}'...) retargeted onto "
+                 f"the skeleton of '{clips[0].name}'")
+    return note
 
 
 class MOTION_MATCHING_OT_build_database(bpy.types.Operator):

@@ -297,6 +297,12 @@ def walk_without_legs(t):
                               t.tmp_path / "No_Legs.bvh")
 
 
+def walk_without_hand(t):
+    """The walk with its left hand deleted (the same capture's skeleton, a bone less)."""
+    import bvh_dialects
+    return bvh_dialects.write(bvh_dialects.without(bvh_dialects.read(WALK), {"LeftHand"}), t.tmp_path / "No_Hand.bvh")
+
+
 def in_place(lines, motion):
     """A walk_with edit: the root's X and Z position channels held at the first frame's
     (a walk exported "In Place")."""
@@ -443,8 +449,13 @@ ROWS = [
     Row("build_clip_shorter_than_1s", 'empty',
         lambda t: (import_clips(t.bvh("Short.bvh", t.walk_with(short_clip)), WALK), select()),
         build, ("clip 'short' lasts 0.63 s", "at least 1 s")),
-    Row("build_clips_of_different_skeletons", 'empty',
-        lambda t: (import_clips(WALK, CMU_CLIP), select()), build, ("has another skeleton than", "missing bones")),
+    Row("build_clip_of_the_same_skeleton_with_bones_deleted", 'empty',
+        lambda t: (import_clips(WALK, walk_without_hand(t)), select()), build,
+        ("has another skeleton than", "missing bones lefthand", "same capture's with bones changed")),
+    Row("build_two_libraries_of_other_skeletons", 'empty', lambda t: (import_clips(WALK, CMU_CLIP), select()),
+        build, ("built", "1 clip(s) of another skeleton ('male2_b9_walkturnleft90'",
+                "retargeted onto the skeleton of '16_11'"),
+        level='INFO', unchanged=False),
     Row("build_missing_role", 'empty', setup_missing_role, build, ("no bone for role 'left_toe'",)),
     Row("build_root_never_moves_and_is_set_as_the_hips", 'empty', setup_static_root_hips_by_hand, build,
         ("named as walks or runs hold almost no root motion", "'joint_root'", "bone 'hips' moves",

@@ -212,3 +212,60 @@ def test_the_walk_in_another_dialect_builds_the_plain_walks_database(addon, plai
     for name in ("features", "root_position", "root_velocity", "bone0_position", "contacts"):
         np.testing.assert_allclose(getattr(db, name), getattr(plain_walk, name), atol=2e-4, err_msg=name)
     assert db.clip_tags == plain_walk.clip_tags
+
+
+# --- two libraries of other skeletons in one database (issue 23 item 5) ---------------------------
+
+@pytest.fixture(scope="module")
+def both(addon):
+    """Every bundled ACCAD clip and the Bandai Namco clips of 1 s or more in one database
+    (the Bandai clips retargeted onto the ACCAD skeleton), and the ACCAD standing clip as
+    the target."""
+    if not BANDAI_DIR.is_dir():
+        pytest.skip("the Bandai Namco dataset is not in ../shared")
+    bandai = [f for f in sorted(BANDAI_DIR.glob("*.bvh")) if bvh_dialects.read(f).frame_count > 31]
+    harness.import_database_scene(sorted(ACCAD_DIR.glob("*.bvh")) + bandai)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = FPS, 1.0
+    scene.motion_matching.direction_mode = 'TANGENT'
+    target = harness.make_character()
+    ad = target.animation_data
+    return dict(db=harness.database(addon), target=target, start=(ad.action, ad.action_slot), bandai=len(bandai))
+
+
+@needs_bandai
+@pytest.mark.parametrize("name", ["straight_walk", "s_curve"])
+def test_accad_and_bandai_build_one_database_and_a_bake_plays_both(addon, both, name):
+    db, target = both["db"], both["target"]
+    assert db.bone_names[0] == "Hips" and "ToSpine" in db.bone_names           # the ACCAD skeleton
+    names = np.array(db.clip_names)
+    bandai = np.char.startswith(names, "dataset-1_")
+    assert bandai.sum() == 2 * both["bandai"] == 34 and len(names) == 2 * (39 + 17)
+    # The retargeted Bandai walks stand and travel as walks (scaled to the ACCAD legs).
+    speed = np.linalg.norm(db.root_velocity, axis=1)
+    walk = names[db.clip_index] == "dataset-1_walk_normal_001"
+    assert 0.9 < np.median(db.bone0_position[walk, 2]) < 1.0 and 1.0 < np.median(speed[walk]) < 1.6
+    metrics = addon.core.metrics
+    try:
+        harness.suite_path(addon, name, target)
+        assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+        action = target.animation_data.action
+        result = addon.bridge.bake.result_for(action.name)
+        played = bandai[db.clip_index[np.asarray(result.simulation.rows)]].mean()
+        assert 0.05 < played < 0.95, played                     # frames of both libraries
+        toes = [db.bone_names[db.roles[side]] for side in ("left_toe", "right_toe")]
+        heads, tips = harness.read_back(target, action, db.bone_names, toes)
+    finally:
+        target.animation_data.action, target.animation_data.action_slot = both["start"]
+    path = result.path
+    hips = heads[:, db.roles["hips"]]
+    skip = int(goals.skip_s(name) * FPS)
+    error = metrics.distance_to_polyline(hips[:, :2], path.points)
+    assert error[skip:].mean() <= goals.PATH_ERROR_MEAN_M and error[skip:].max() <= goals.path_error_max_m(name)
+    assert np.linalg.norm(hips[-1, :2] - path.points[-1]) <= goals.END_DISTANCE_M
+    progress = harness.progress_along(addon, path, hips[:, :2])
+    moving = (np.arange(len(hips)) >= FPS) & (progress < path.length - 1.5)
+    ratio = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean() / path.speed_at(progress[moving]).mean()
+    assert abs(ratio - 1.0) <= goals.SPEED_RATIO_TOLERANCE, ratio
+    assert metrics.foot_sliding(tips, FPS) <= source_sliding(addon, db, target)
+    assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2

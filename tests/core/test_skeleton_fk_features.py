@@ -233,3 +233,29 @@ def test_forward_kinematics_with_locations_on_every_bone():
     np.testing.assert_allclose(back[:, 0], loc, atol=1e-12)
     np.testing.assert_allclose(fk.forward(rig, rot, loc, locations=np.zeros_like(locations))[1],
                                fk.forward(rig, rot, loc)[1], atol=1e-12)
+
+
+def test_a_library_of_another_skeleton_is_retargeted_onto_the_databases():
+    """Clips of another skeleton (other names, 0.9 times the size, under a static root) join
+    the database on its first clip's skeleton (issue 23 item 5): the same walk on both
+    builds the same rows, the other one's scaled by the legs' lengths."""
+    from test_matching import walking_clip
+    rig = leg_rig()
+    walk = walking_clip(rig, "Walk_A", 1.3, 0.3)
+    names = {"Hips": "Hips", "Spine": "Chest", "LeftUpLeg": "UpperLeg_L", "LeftLeg": "LowerLeg_L",
+             "LeftFoot": "Foot_L", "LeftToeBase": "Toes_L", "RightUpLeg": "UpperLeg_R", "RightLeg": "LowerLeg_R",
+             "RightFoot": "Foot_R", "RightToeBase": "Toes_R"}
+    rest = rig.rest.copy()
+    rest[:, :3, 3] *= 0.9
+    small = skeleton.Skeleton([names[n] for n in rig.names], rig.parents, rest, rig.lengths * 0.9)
+    other = rooted_clip(database.ClipData("walk_b", walk.fps, small, walk.rotations, walk.root_location * 0.9))
+    db = database.build([walk, other])
+    assert db.bone_names == rig.names and db.clip_names == ["Walk_A", "Walk_A (mirror)", "walk_b", "walk_b (mirror)"]
+    a, b = slice(db.clip_starts[0], db.clip_starts[1]), slice(db.clip_starts[2], db.clip_starts[3])
+    for name in ("features", "root_velocity", "bone0_position", "contacts", "toe_height"):
+        np.testing.assert_allclose(getattr(db, name)[b], getattr(db, name)[a], atol=1e-6, err_msg=name)
+    # The same skeleton with a bone deleted is the same capture edited, not another library: refused.
+    cut = skeleton.Skeleton(rig.names[:-1], rig.parents[:-1], rig.rest[:-1], rig.lengths[:-1])
+    edited = database.ClipData("Walk_C", walk.fps, cut, walk.rotations[:, :-1], walk.root_location)
+    with pytest.raises(database.DatabaseError, match=r"another skeleton than 'Walk_A' \(missing bones RightToeBase\)"):
+        database.build([walk, edited])
