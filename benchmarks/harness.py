@@ -187,7 +187,7 @@ def bake_figures(addon, db, target, points, times, facing_mode, skip_s=1.0):
     job = addon.bridge.bake.BakeJob(addon.bridge.request.from_scene(
         bpy.context.scene, target=target, facing=facing_mode, write_action=False))
     result = job.finish()
-    return result.figures if skip_s == 1.0 else job.figures(result.baked, skip_s)
+    return result.figures if skip_s == 1.0 else job.figures(result.keyed, skip_s)
 
 
 def read_back(ob, action, bone_names, toe_bones):

@@ -294,6 +294,7 @@ class BakeJob:
         check_frame_range(request.frame_start, 0.0, request.scene_fps)    # before the start pose is read there
         self.db = database(request)
         world = check_target_keeps_result(request.target)     # one depsgraph evaluation (tens of ms)
+        self.world = np.array(world)
         # A rig with the capture's own skeleton is keyed directly; any other humanoid through
         # its bone map (bridge.retarget): matched on the capture skeleton, then transferred.
         self.retarget = None
@@ -453,14 +454,14 @@ class BakeJob:
             baked = replace(baked, world_positions=core_retarget.scaled_about(baked.world_positions, self.start[0],
                                                                          self.object_scale))
         clock = time.perf_counter()
-        figures = self.figures(baked)
+        keyed = self.keyed_motion(baked)
+        figures = self.figures(keyed)
         timings["figures"] = _lap(clock)
         yield 0.5
         action = None
         if request.write_action:
             clock = time.perf_counter()
-            rotations, location = sampling.resample_channels(baked.rotations, baked.root_location, db.fps,
-                                                             request.scene_fps)
+            rotations, location = keyed.rotations, keyed.root_location
             name = f"{request.target.name}_{request.path_object.name}_MotionMatching"
             writing = action_writer.write_action_steps(request.target, name, self.keyed_names(), rotations,
                                                        location, request.frame_start, switches=self.switches())
@@ -477,7 +478,7 @@ class BakeJob:
         unfinished = unfinished_warning(sim, figures, self.max_duration_s, request.match.max_duration_s > 0)
         if unfinished:
             self.warnings.append(unfinished)
-        result = BakeResult(action=action, figures=figures, path=self.path, simulation=sim, baked=baked,
+        result = BakeResult(action=action, figures=figures, path=self.path, simulation=sim, baked=baked, keyed=keyed,
                             hips_trajectory=baked.world_positions[:, self.hips_index()], timings_s=dict(timings),
                             warnings=tuple(self.warnings), network_source=self.network_source)
         if action is not None:
@@ -500,24 +501,43 @@ class BakeJob:
         """Index of the hips in BakedMotion.world_positions (the target's own on a retarget)."""
         return self.db.roles["hips"] if self.retarget is None else 0
 
-    def figures(self, baked, skip_s=1.0):
-        """core.metrics.bake_metrics of the posed bake (path errors after skip_s), measured
-        on the target's own bones (world metres, the drawn path)."""
+    def keyed_motion(self, baked):
+        """The BakedMotion the action holds, as Blender will show it: the channels of `baked`
+        (at the database rate) resampled to the scene's frame rate (what the writer keys),
+        posed on the target in world space (its object matrix; a retarget by its keyed
+        bones). Rows are the nearest database frame's."""
+        fps = self.request.scene_fps
+        rotations, location = sampling.resample_channels(baked.rotations, baked.root_location, baked.fps, fps)
+        rows = np.asarray(baked.rows)[np.minimum(np.rint(np.arange(len(rotations)) * baked.fps / fps).astype(int),
+                                                 len(baked.rows) - 1)]
+        if self.retarget is not None:
+            return self.retarget.posed(rotations, location, rows, fps)
+        grot, gpos = fk.to_world(self.world, *fk.forward(self.skeleton, rotations, location))
+        return output.BakedMotion(fps, rotations, location, grot, gpos, rows)
+
+    def figures(self, keyed, skip_s=1.0):
+        """core.metrics.bake_metrics of the bake as keyed (keyed_motion: world metres, the
+        scene's frame rate, the drawn path; path errors after skip_s), measured on the
+        target's own bones."""
         db, sim = self.db, self.simulation
-        roles = db.roles
         # Sliding is measured at the toe tips (the toe bones' tails), which touch the floor.
         if self.retarget is None:
-            lengths = None if self.skeleton.lengths is None else self.skeleton.lengths * self.object_scale
-            toes = replace(self.skeleton, lengths=lengths).tails(baked.world_rotations, baked.world_positions)[
-                :, [roles["left_toe"], roles["right_toe"]]]
-            progress = np.asarray(sim.path_s) * self.object_scale
+            toes = self.skeleton.scaled(fk.world_scale(self.world)).tails(keyed.world_rotations,
+                                                                         keyed.world_positions)[
+                :, [db.roles["left_toe"], db.roles["right_toe"]]]
+            scale = self.object_scale
         else:
-            toes = retarget.toe_tips(self.retarget, baked)
-            progress = np.asarray(sim.path_s) * self.retarget.scale
+            toes = retarget.toe_tips(self.retarget, keyed)
+            scale = self.retarget.scale
+        # The simulation's progress and heading at the keyed frames (the database rate -> the scene's).
+        frames = np.arange(len(keyed.rotations)) * sim.fps / keyed.fps
+        steps = np.arange(len(sim.rows))
+        progress = np.interp(frames, steps, np.asarray(sim.path_s)) * scale
+        heading = np.interp(frames, steps, np.unwrap(np.asarray(sim.root_heading)))
         hips = self.hips_index()
-        figures = metrics.bake_metrics(self.path, baked.world_positions[:, hips], toes,
-                                       baked.world_positions, hips, sim.root_heading,
-                                       len(sim.transitions), db.fps, skip_s=skip_s, progress=progress)
+        figures = metrics.bake_metrics(self.path, keyed.world_positions[:, hips], toes,
+                                       keyed.world_positions, hips, heading,
+                                       len(sim.transitions), keyed.fps, skip_s=skip_s, progress=progress)
         figures["arrived"] = bool(sim.arrived)
         figures["capped"] = bool(sim.capped)
         figures["end_reason"] = sim.end_reason

@@ -84,6 +84,8 @@ class BakeResult:
         matcher followed and the figures were measured against.
     simulation: the core.matching.Simulation (rows, root transforms, progress).
     baked: the core.output.BakedMotion at the database rate, after foot locking.
+    keyed: the core.output.BakedMotion the action holds: at the scene's frame rate, posed on
+        the target in world space as Blender shows it (the figures are measured on it).
     hips_trajectory: (T, 3) world hips positions at the database rate.
     timings_s: seconds per stage: prepare, simulate, pose, foot_locking, figures, write, total.
     warnings: messages the user should see (cache, network fallback, cap, ...).
@@ -96,6 +98,7 @@ class BakeResult:
     baked: object
     hips_trajectory: np.ndarray
     timings_s: dict
+    keyed: object = None
     warnings: tuple = ()
     network_source: Optional[str] = None
 

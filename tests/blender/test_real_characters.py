@@ -23,8 +23,6 @@ CONTACT_HEIGHT_M = 0.02       # planted toe tips and soles this close to the flo
 PLANTED_SPEED_M_S = 0.15      # a toe tip slower than this, and low, is planted
 LEG_REGIONS = ("thigh", "shin", "foot", "toe", "upleg", "leg", "ankle")
 
-_META_JUDGED = ["spine", "spine.003", "spine.006", "thigh.L", "thigh.R", "shin.L", "shin.R", "foot.L", "foot.R",
-                "upper_arm.L", "upper_arm.R"]
 _META_TOES = ["toe.L", "toe.R"]
 
 
@@ -45,7 +43,7 @@ def _capture_rig(db, name):
 
 def _metarig(db, name):
     ob, body = harness.make_metarig_character(name)
-    return ob, _META_JUDGED, _META_TOES, "spine", body
+    return ob, list(harness.META_BODY_BONES), _META_TOES, "spine", body
 
 
 def _stylised_rig(db, name, height_m=20.0):
@@ -154,13 +152,16 @@ def _bake_and_read(addon, db, kind, how, tmp_path, path_name="s_curve"):
     result = addon.bridge.bake.result_for(action.name)
     heads, tips = harness.read_back(ob, action, judged, toes)
     metrics = addon.core.metrics
-    skip = FPS
+    render = bpy.context.scene.render
+    fps = render.fps / render.fps_base
+    skip = int(round(fps))
     error = metrics.distance_to_polyline(heads[:, judged.index(hips), :2], result.path.points)[skip:]
-    speed = np.linalg.norm(np.diff(tips[..., :2], axis=0), axis=-1) * FPS
+    speed = np.linalg.norm(np.diff(tips[..., :2], axis=0), axis=-1) * fps
     planted = np.zeros(tips.shape[:2], bool)
     planted[1:] = (speed < PLANTED_SPEED_M_S) & (tips[1:, :, 2] < 0.05)
-    read = {"foot_sliding_m_s": metrics.foot_sliding(tips, FPS),
-            "max_joint_acceleration_m_s2": metrics.max_joint_acceleration(heads, judged.index(hips), FPS),
+    read = {"foot_sliding_m_s": metrics.foot_sliding(tips, fps),
+            "max_joint_acceleration_m_s2": metrics.max_joint_acceleration(heads, judged.index(hips), fps),
+            "speed_mean_m_s": float(metrics.smoothed_speed(heads[:, judged.index(hips), :2], fps)[skip:-skip].mean()),
             "path_error_mean_m": float(error.mean()),
             "end_distance_m": float(np.linalg.norm(heads[-1, judged.index(hips), :2] - result.path.points[-1])),
             "lowest_tip_m": float(tips[..., 2].min())}
@@ -228,3 +229,19 @@ def test_the_results_figures_are_what_the_rig_shows(addon, world, kind, how, tmp
     assert _close(figures["max_joint_acceleration_m_s2"], read["max_joint_acceleration_m_s2"], 0.0), (figures, read)
     assert _close(figures["path_error_mean_m"], read["path_error_mean_m"], PATH_ERROR_FLOOR_M), (figures, read)
     assert _close(figures["end_distance_m"], read["end_distance_m"], PATH_ERROR_FLOOR_M), (figures, read)
+
+
+@pytest.mark.parametrize("kind", ["capture", "metarig"])
+def test_the_results_figures_are_at_the_scenes_frame_rate(addon, world, kind, tmp_path):
+    """In a 24 fps scene (the database is at 30) the Results figures are those of the keys
+    as Blender plays them: read back at 24 fps, within 10%."""
+    render = bpy.context.scene.render
+    try:
+        render.fps = 24
+        figures, read, _, _ = _bake_and_read(addon, world, kind, "fbx", tmp_path)
+    finally:
+        render.fps = FPS
+    for name, floor in (("foot_sliding_m_s", SLIDING_FLOOR_M_S), ("max_joint_acceleration_m_s2", 0.0),
+                        ("path_error_mean_m", PATH_ERROR_FLOOR_M), ("end_distance_m", PATH_ERROR_FLOOR_M)):
+        assert _close(figures[name], read[name], floor), (name, figures[name], read[name])
+    assert figures["keyed_frames"] == pytest.approx(figures["frames"] * 24 / 30, abs=1)
