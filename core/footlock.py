@@ -21,6 +21,10 @@ HIPS_SHIFT_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of that move
 # (a larger share carries the move on from step to step: the body then sits ahead of or
 # behind the matched root along the whole walk, and misses timing marks by that much)
 LANDING_FOLLOWS_SHIFT = 0.25  # a foot lands this share of the body's move toward the last plant along
+# (running, the whole move: a run's legs have no reach to spare for a landing left behind,
+# and the foot's stretch to it is a pop; its plants are short, so the move is not carried far)
+LANDING_FOLLOWS_SHIFT_RUNNING = 1.0
+LANDING_SHARE_SMOOTHING_FRAMES = 3.0  # Gaussian sigma of the share's change between walking and running
 HEEL_RAISE_MAX_DEG = 35.0      # a planted foot turns at most this much about its toe tip (heel up)
 HEEL_RAISE_SMOOTHING_FRAMES = 1.5  # Gaussian sigma of that turn
 KNEE_POLE_SMOOTHING_FRAMES = 2.0  # Gaussian sigma of the knee's direction (see _knee_pole)
@@ -196,6 +200,17 @@ def _capped_shift(moved, shift):
     return total * scale[:, None] - moved
 
 
+def landing_shares(db, rows):
+    """(F,) the share of the body's move a landing follows at each frame playing `rows`:
+    LANDING_FOLLOWS_SHIFT walking, LANDING_FOLLOWS_SHIFT_RUNNING on running frames
+    (db.gait), blended over LANDING_SHARE_SMOOTHING_FRAMES."""
+    if not hasattr(db, "gait"):
+        return np.full(len(rows), LANDING_FOLLOWS_SHIFT)
+    from . import gait
+    running = gaussian_smooth((db.gait[rows] == gait.RUN).astype(np.float64), LANDING_SHARE_SMOOTHING_FRAMES)
+    return LANDING_FOLLOWS_SHIFT + (LANDING_FOLLOWS_SHIFT_RUNNING - LANDING_FOLLOWS_SHIFT) * running
+
+
 def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
               unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0, ease_in_s=0.0):
     """BakedMotion with the legs re-solved so toes in contact (db.contacts of the rows
@@ -252,11 +267,12 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     landings = [None if chain is None else toe_tip(skeleton, chain, grot, gpos) for chain in chains]
 
     moved = np.zeros((len(rotations), 3))
+    follows = landing_shares(db, baked.rows)
 
     def ankle_targets():
         return [None if chain is None else _ankle_targets(
             skeleton, chain, grot, gpos, contacts[:, k], toe_height[:, k], floor_z, dt, release_halflife_s,
-            unlock_radius_m, landings[k] + LANDING_FOLLOWS_SHIFT * moved) for k, chain in enumerate(chains)]
+            unlock_radius_m, landings[k] + follows[:, None] * moved) for k, chain in enumerate(chains)]
 
     # The body moves toward planted toes its legs cannot reach (solved a few times: each
     # move changes what the legs reach); feet land where the animation puts them.

@@ -698,14 +698,30 @@ def scaled_about(positions, origin_xy, scale):
     return out
 
 
+def about_start(position_xy, scale):
+    """(4, 4) world matrix of the scaling by `scale` about the ground point position_xy (2,)
+    (scaled_about as a matrix)."""
+    m = np.diag([scale, scale, scale, 1.0])
+    m[:2, 3] = np.asarray(position_xy, dtype=np.float64)[:2] * (1.0 - scale)
+    return m
+
+
+def object_scale(world):
+    """The uniform scale of an object of world matrix `world` (4, 4) (a bake refuses any
+    other); exactly 1.0 within 1e-6."""
+    scale = float(np.cbrt(np.linalg.det(np.array(world)[:3, :3])))
+    return 1.0 if abs(scale - 1.0) < 1e-6 else scale
+
+
 def path_in_capture_space(path, origin_xy, scale):
-    """A core.path.Path scaled by 1/scale about origin_xy (positions, arc lengths, speeds)."""
-    from .path import Path
+    """A core.path.Path scaled by 1/scale about origin_xy (positions, arc lengths, speeds,
+    where its drawing paused; the pauses keep their seconds)."""
     if abs(scale - 1.0) < 1e-12:
         return path
     o = np.asarray(origin_xy, dtype=np.float64)
-    return Path(points=o + (path.points - o) / scale, arclength=path.arclength / scale, speed=path.speed / scale,
-                timed=path.timed, length=path.length / scale)
+    return replace(path, points=o + (path.points - o) / scale, arclength=path.arclength / scale,
+                   speed=path.speed / scale, length=path.length / scale,
+                   pauses=tuple((s / scale, seconds) for s, seconds in path.pauses))
 
 
 def differs_only_in_rest(reference, other, tolerance_m=1e-3):

@@ -145,3 +145,23 @@ def test_a_gait_its_clips_cannot_travel_at_is_refused_before_the_bake(addon, wor
                                            r"0\.\d-1\.\d m/s: give mark 2 a later frame, or pick another gait"):
         bpy.ops.motion_matching.bake()
     assert len(bpy.data.actions) == actions
+
+
+RUNNING_PATHS = {
+    # a running S-curve: 3 m/s, radius about 4 m at its bends (a sine of amplitude A and
+    # wavelength L bends at radius L^2 / (4 pi^2 A))
+    "running_s_curve": lambda: path_suite.s_curve(20.0, 2.53, 3.0),
+    # a slow walk that speeds up to a run on a straight path (the suite's)
+    "slow_then_fast": path_suite.slow_then_fast,
+}
+
+
+@pytest.mark.parametrize("name", sorted(RUNNING_PATHS))
+def test_running_curves_and_a_walk_into_a_run_do_not_pop(addon, world, facing, name):
+    """No joint accelerates relative to the hips faster than the pop limit, read back."""
+    _, db, _ = world
+    drawn(addon, world, *RUNNING_PATHS[name]())
+    heads, result = bake_read_back(addon, world)
+    assert result.simulation.arrived
+    accel = addon.core.metrics.max_joint_acceleration(heads, db.roles["hips"], FPS)
+    assert accel <= goals.MAX_JOINT_ACCELERATION_M_S2, (name, accel)

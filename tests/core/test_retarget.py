@@ -501,3 +501,16 @@ def test_a_clip_whose_bones_are_rolled_otherwise_keeps_its_bones_world_rotations
     assert np.abs(r_pos - s_pos).max() < 1e-9
     angle = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(r_rot * s_rot, axis=-1)), 0.0, 1.0)))
     assert angle.max() < 1e-4, angle.max(axis=0)
+
+
+def test_the_path_in_capture_space_keeps_where_the_drawing_paused():
+    """A rig at another size (retargeted, or the capture's skeleton scaled) follows the
+    path scaled into capture space: its drawn pauses come along, at the scaled distance
+    and for the same seconds (the clock stands there, core.path)."""
+    from core.path import Path
+    s = np.linspace(0.0, 10.0, 101)
+    path = Path(points=np.stack([s, np.zeros_like(s)], axis=1), arclength=s, speed=np.full(101, 1.4), timed=True,
+                length=10.0, pauses=((5.0, 2.0),))
+    scaled = retarget.path_in_capture_space(path, (0.0, 0.0), 2.0)
+    assert scaled.pauses == ((2.5, 2.0),)
+    assert scaled.length == 5.0 and np.allclose(scaled.points[-1], (5.0, 0.0))
