@@ -141,13 +141,8 @@ def progress_along(addon, path, points_xy):
 def character_start(addon, target):
     """(ground position (2,), heading) of `target` at the scene's Frame Start, as the bake
     reads it (a rig without the capture's skeleton by its bone map's roles)."""
-    bake, retarget = addon.bridge.bake, addon.bridge.retarget
     scene = bpy.context.scene
-    db = database(addon)
-    roles = bake.database_roles(db) if retarget.uses_capture_skeleton(target, db) else \
-        retarget.start_roles(retarget.retargeter(target, db, scene))
-    position, heading, _ = bake.start_state(target, scene, scene.motion_matching.frame_start, roles)
-    return position, heading
+    return addon.bridge.target.character_start(target, database(addon), scene, scene.motion_matching.frame_start)
 
 
 def suite_path(addon, name, target):
@@ -216,17 +211,19 @@ def read_back(ob, action, bone_names, toe_bones):
 
 
 
-def as_other_tools_import(ob, rotation_x_deg=90.0, scale=0.01):
+def as_other_tools_import(ob, rotation_x_deg=90.0, scale=0.01, matrix=None, under_empty=False):
     """Put armature `ob` and its child meshes into the convention FBX files from other tools
     (Mixamo, Maya, Unity) import with (BLENDER_NOTES 7.3): the armature object carries
-    M = Rx(rotation_x_deg) . S(scale) times its matrix, its data the inverse, so the world
-    pose is unchanged (bones in centimetres, Y up, for the defaults); each child mesh holds
-    its vertices in the armature's space, its object at the armature's matrix; the bones'
-    location keys of its action in the new units (a clip's root motion in centimetres).
-    Returns M."""
+    M = Rx(rotation_x_deg) . S(scale) (or `matrix`, a mathutils Matrix) times its matrix,
+    its data the inverse, so the world pose is unchanged (bones in centimetres, Y up, for
+    the defaults); with `under_empty` an Empty carries M and the armature is its child.
+    Each child mesh holds its vertices in the armature's space, its object at the
+    armature's matrix; the bones' location keys of its action are in the new units (a
+    clip's root motion in centimetres). Returns M."""
     import math
     from mathutils import Matrix
-    m = Matrix.Rotation(math.radians(rotation_x_deg), 4, 'X') @ Matrix.Scale(scale, 4)
+    m = matrix if matrix is not None else Matrix.Rotation(math.radians(rotation_x_deg), 4, 'X') @ Matrix.Scale(scale, 4)
+    unit = m.to_scale()[0]
     meshes = [(child, child.matrix_world.copy()) for child in ob.children if child.type == 'MESH']
     action = ob.animation_data.action if ob.animation_data else None
     for layer in action.layers if action is not None else ():
@@ -236,12 +233,21 @@ def as_other_tools_import(ob, rotation_x_deg=90.0, scale=0.01):
                     if fc.data_path.endswith(".location"):
                         # A bone's location is along its own rest axes (unit length): only its units change.
                         for key in fc.keyframe_points:
-                            key.co[1] /= scale
-                            key.handle_left[1] /= scale
-                            key.handle_right[1] /= scale
+                            key.co[1] /= unit
+                            key.handle_left[1] /= unit
+                            key.handle_right[1] /= unit
                         fc.update()
     ob.data.transform(m.inverted())
-    ob.matrix_world = m @ ob.matrix_world
+    if under_empty:
+        empty = bpy.data.objects.new(f"{ob.name}_Import", None)
+        bpy.context.scene.collection.objects.link(empty)
+        empty.matrix_world = m @ ob.matrix_world
+        ob.parent = empty
+        ob.matrix_parent_inverse.identity()
+        ob.matrix_basis.identity()
+    else:
+        ob.matrix_world = m @ ob.matrix_world
+    bpy.context.view_layer.update()
     for child, world in meshes:
         child.data.transform(ob.matrix_world.inverted() @ world)
         child.matrix_parent_inverse.identity()

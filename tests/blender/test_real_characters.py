@@ -76,8 +76,7 @@ def _stylised_rig(db, name, height_m=20.0):
     bpy.context.view_layer.update()
     names = [b.name for b in arm.bones]
     body = harness.add_skinned_body(ob, names, radius_m=0.05)
-    judged = ["Hips", "Spine", "Head", "UpperLeg_L", "UpperLeg_R", "LowerLeg_L", "LowerLeg_R", "Foot_L", "Foot_R"]
-    return ob, judged, ["Toes_L", "Toes_R"], "Hips", body
+    return ob, names, ["Toes_L", "Toes_R"], "Hips", body
 
 
 RIGS = {"capture": _capture_rig, "metarig": _metarig, "stylised": _stylised_rig}
@@ -95,27 +94,6 @@ def _apply_transforms(ob):
     bpy.context.view_layer.update()
 
 
-def _under_empty(ob, m):
-    """Armature `ob` parented under an Empty carrying `m`, its data holding the inverse."""
-    empty = bpy.data.objects.new(f"{ob.name}_Import", None)
-    bpy.context.scene.collection.objects.link(empty)
-    meshes = [(c, c.matrix_world.copy()) for c in ob.children if c.type == 'MESH']
-    ob.data.transform(m.inverted())
-    empty.matrix_world = m
-    ob.parent = empty
-    ob.matrix_parent_inverse.identity()
-    ob.matrix_basis.identity()
-    bpy.context.view_layer.update()
-    for child, w in meshes:
-        child.data.transform(ob.matrix_world.inverted() @ w)
-        child.matrix_parent_inverse.identity()
-        child.matrix_basis.identity()
-    ob.data.update_tag()
-    ob.update_tag(refresh={'OBJECT', 'DATA'})
-    bpy.context.view_layer.update()
-    return empty
-
-
 def _prepare(kind, how, db, tmp_path):
     name = f"{kind}_{how}"
     ob, judged, toes, hips, body = RIGS[kind](db, name)
@@ -124,16 +102,13 @@ def _prepare(kind, how, db, tmp_path):
     elif how == "fbx":
         harness.as_other_tools_import(ob)
     elif how == "any_rotation":
-        m = Matrix.Rotation(math.radians(50.0), 4, (1.0, 2.0, 3.0)) @ Matrix.Scale(0.01, 4)
-        ob.data.transform(m.inverted())
-        ob.matrix_world = m @ ob.matrix_world
-        ob.data.update_tag()
-        bpy.context.view_layer.update()
+        harness.as_other_tools_import(ob, matrix=Matrix.Rotation(math.radians(50.0), 4, (1.0, 2.0, 3.0)) @
+                                      Matrix.Scale(0.01, 4))
     elif how == "scale2":
         ob.scale = (2.0, 2.0, 2.0)
         bpy.context.view_layer.update()
     elif how == "empty":
-        _under_empty(ob, Matrix.Rotation(math.radians(90.0), 4, 'X') @ Matrix.Scale(0.01, 4))
+        harness.as_other_tools_import(ob, under_empty=True)
     elif how == "gltf":
         ob, body = harness.gltf_round_trip(ob, body, tmp_path)
     return ob, judged, toes, hips, body
