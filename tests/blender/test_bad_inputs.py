@@ -330,6 +330,15 @@ def setup_missing_role(t):
     select(ob)
 
 
+def setup_fbx_import_mirrored(t):
+    """The target as other tools' FBX files import it (Rx 90 deg, scale 0.01), with a
+    mirrored scale: S(-0.01, 0.01, 0.01)."""
+    from mathutils import Matrix
+    mirror = Matrix.Diagonal((-1.0, 1.0, 1.0, 1.0))
+    harness.as_other_tools_import(t.target, matrix=Matrix.Rotation(np.radians(90.0), 4, 'X') @ Matrix.Scale(0.01, 4)
+                                  @ mirror)
+
+
 def setup_nan_path(t):
     line = path_suite.straight(4.0)[0].copy()
     line[10, 0] = np.nan
@@ -542,6 +551,7 @@ ROWS = [
     Row("bake_retargeted_rig_scale_zero", 'baking', setup_cmu_target(scale=(0.0, 0.0, 0.0)), bake, ("has scale 0",)),
     Row("bake_retargeted_rig_mirrored", 'baking', setup_cmu_target(scale=(1.0, -1.0, 1.0)), bake,
         ("is mirrored", "negative")),
+    Row("bake_fbx_imported_rig_mirrored", 'baking', setup_fbx_import_mirrored, bake, ("is mirrored", "negative")),
     Row("bake_target_nan_location", 'baking', lambda t: setattr(t.target, "location", (float("nan"), 0.0, 0.0)), bake,
         ("nan or infinite values", "reset its location")),
     Row("bake_frame_start_beyond_blender", 'baking', set_setting(frame_start=2_000_000), bake,
