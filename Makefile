@@ -17,7 +17,15 @@ SYSTEM_LIBS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libsm6 libic
 
 .PHONY: venv test demo package validate wheels bench clean system-libs test-versions venv-bpy52 venv-bpy45
 
+# The repo root on each venv's path (a .pth file in its site-packages, written every time,
+# so that venvs made before it get it too): scripts run as `.venv/bin/python tools/batch_bake.py`
+# or `benchmarks/run_all.py` import the shared development package devkit/ (and tools/,
+# benchmarks/) with no sys.path inserts. The tests get the root from tests/pytest.ini.
+DEV_PTH := path_motion_matching_dev.pth
+dev_path = $(1) -c "import pathlib, sysconfig; pathlib.Path(sysconfig.get_paths()['purelib'], '$(DEV_PTH)').write_text('$(CURDIR)\n')"
+
 venv: $(STAMP)
+	@$(call dev_path,$(PY))
 
 $(STAMP): requirements-dev.txt
 	@command -v $(PYTHON) >/dev/null || { echo "error: $(PYTHON) not found; install Python 3.11 or run make PYTHON=/path/to/python3.11"; exit 1; }
@@ -48,7 +56,9 @@ STAMP52 := $(VENV52)/.installed-$(shell cat requirements-bpy52.txt | cksum | cut
 STAMP45 := $(VENV45)/.installed-$(shell cat requirements-bpy45.txt | cksum | cut -d' ' -f1)
 
 venv-bpy52: $(STAMP52)
+	@$(call dev_path,$(VENV52)/bin/python)
 venv-bpy45: $(STAMP45)
+	@$(call dev_path,$(VENV45)/bin/python)
 
 $(STAMP52): requirements-bpy52.txt
 	@root=$$(pyenv root 2>/dev/null || echo "$${PYENV_ROOT:-$$HOME/.pyenv}"); py=; \

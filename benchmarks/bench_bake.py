@@ -23,16 +23,14 @@ frame_set (harness.read_back), measured against the path as baked (BakeResult.pa
 import argparse
 import json
 import pathlib
-import sys
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH_DIR))
 
 import numpy as np  # noqa: E402
 
-import goals  # noqa: E402
-import path_suite  # noqa: E402
+from devkit import goals  # noqa: E402
+from devkit import path_suite  # noqa: E402
 
 FPS = goals.FPS
 STAGES = ("prepare", "simulate", "pose", "foot_locking", "figures", "write")   # BakeResult.timings_s
@@ -49,7 +47,7 @@ def body_heading(heads, roles):
 def read_back(target, action, db):
     """World heads (T, B, 3) in the database's bone order and toe tips (T, 2, 3) of the
     baked action (harness.read_back)."""
-    import harness
+    from devkit import harness
     toes = [db.bone_names[db.roles[side]] for side in ("left_toe", "right_toe")]
     return harness.read_back(target, action, db.bone_names, toes)
 
@@ -106,7 +104,7 @@ def quality(addon, name, result, heads, tips, db):
     error = metrics.distance_to_polyline(hips[:, :2], path.points)
     progress = np.asarray(sim.path_s, dtype=np.float64)[:count]
     if len(progress) < count:  # resampled to another rate: nearest points instead
-        import harness
+        from devkit import harness
         progress = harness.progress_along(addon, path, hips[:, :2])
     moving = (np.arange(count) >= FPS) & (progress < path.length - 1.5)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)
@@ -180,7 +178,7 @@ def bake_path(addon, db, target, name, mode, trajectory_mode='BLEND', source_m_s
     the same motion; the baked actions are removed unless keep_action (then the last
     operator bake's action stays assigned)."""
     import bpy
-    import harness
+    from devkit import harness
     settings = bpy.context.scene.motion_matching
     ad = target.animation_data_create()
     original, original_slot = ad.action, ad.action_slot
@@ -232,7 +230,7 @@ def bake_path(addon, db, target, name, mode, trajectory_mode='BLEND', source_m_s
 def run_suite(addon, db, target, modes=("TANGENT", "PACE"), paths=None, log=print, timing_repeats=5):
     """Records (list) and plot data {(mode, path): data} of the whole suite."""
     import bpy
-    import harness
+    from devkit import harness
     paths = list(paths or path_suite.SUITE)
     source = source_sliding(addon, db, target)
     pace_ok, pace_message = pace_status(addon, db)
@@ -298,7 +296,7 @@ def main(argv=None):
     parser.add_argument("--modes", nargs="+", default=["TANGENT", "PACE"])
     args = parser.parse_args(argv)
     import bpy
-    import harness
+    from devkit import harness
     addon = harness.load_addon()
     harness.import_database_scene()
     scene = bpy.context.scene

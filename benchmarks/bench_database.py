@@ -23,12 +23,10 @@ import argparse
 import json
 import pathlib
 import statistics
-import sys
 import tempfile
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH_DIR))
 
 import numpy as np  # noqa: E402
 
@@ -142,7 +140,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="write the results to this file")
     args = parser.parse_args(argv)
-    import harness
+    from devkit import harness
     addon = harness.load_addon()
     harness.import_database_scene()
     build = time_build(addon)

@@ -17,12 +17,10 @@ import argparse
 import json
 import pathlib
 import shutil
-import sys
 import tempfile
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH_DIR))
 
 ACCAD_DIR = BENCH_DIR.parent / "data" / "mocap" / "accad_male2"
 GOAL_S = 15.0                   # issue 16: 200 clips in at most this
@@ -110,7 +108,7 @@ def main(argv=None):
     parser.add_argument("--no-compare", action="store_true", help="skip the run with Blender's importer alone")
     parser.add_argument("--json", help="write the result here")
     args = parser.parse_args(argv)
-    import harness
+    from devkit import harness
     addon = harness.load_addon()
     result = run(addon, args.clips, compare=not args.no_compare)
     print("\n".join(table_lines(result)))

@@ -31,7 +31,6 @@ import platform
 import sys
 import time
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 
@@ -155,7 +154,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     started = time.perf_counter()
-    import harness
+    from devkit import harness
     addon = harness.load_addon()
     if args.database:
         db = addon.core.database.load(args.database)

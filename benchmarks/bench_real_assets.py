@@ -15,16 +15,14 @@ A library that cannot be built says why in its row (the message the user would s
 import argparse
 import json
 import pathlib
-import sys
 import tempfile
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH_DIR))
 
 import numpy as np  # noqa: E402
 
-import goals  # noqa: E402
+from devkit import goals  # noqa: E402
 
 FPS = goals.FPS
 PATH_NAME = "s_curve"
@@ -196,7 +194,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", default=None, help="write real_assets.md and real_assets.json here")
     args = parser.parse_args(argv)
-    import harness
+    from devkit import harness
     addon = harness.load_addon()
     result = run(harness, addon)
     lines = ["# Real assets", ""] + table(result)

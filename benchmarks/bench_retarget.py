@@ -18,15 +18,13 @@ hips, toe-tip sliding, the share of moving frames with a toe on the floor, the l
 import argparse
 import json
 import pathlib
-import sys
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH_DIR))
 
 import numpy as np  # noqa: E402
 
-import goals  # noqa: E402
+from devkit import goals  # noqa: E402
 
 FPS = goals.FPS
 WALK_M, WALK_SPEED_M_S = 14.0, 1.4          # a 10 s walk
@@ -94,7 +92,7 @@ def bake_rig(addon, harness, db, kind, ob, repeats=3, points=None, times=None):
     points, times: a world path (N, 2) m and drawing times (N,) s; default a straight
     10 s walk from where the rig stands."""
     import bpy
-    import path_suite
+    from devkit import path_suite
     if points is None:
         position, heading = start_of(addon, db, ob)
         points, times = path_suite.straight(WALK_M, WALK_SPEED_M_S)
@@ -133,8 +131,7 @@ def rigify_preview(addon, harness, db, rig, out_dir, render_preview):
     """The Rigify rig baked along the demo path (data/paths/demo_path.json), rendered as a
     contact sheet of its deformation bones (render_preview); its figures and the sheet."""
     import bpy
-    sys.path.insert(0, str(BENCH_DIR.parent / "tools"))
-    import path_files
+    from tools import path_files
     points, times = path_files.read_points_file(str(BENCH_DIR.parent / "data" / "paths" / "demo_path.json"))
     record, data = bake_rig(addon, harness, db, "rigify", rig, repeats=1, points=np.asarray(points)[:, :2],
                             times=times)
@@ -187,7 +184,7 @@ def main(argv=None):
     parser.add_argument("--output", default=None, help="write retarget.md, retarget.json and rigify_preview/ here")
     parser.add_argument("--no-preview", action="store_true", help="skip the rendered preview")
     args = parser.parse_args(argv)
-    import harness
+    from devkit import harness
     import bpy
     addon = harness.load_addon()
     harness.import_database_scene()
@@ -198,7 +195,7 @@ def main(argv=None):
     output = pathlib.Path(args.output) if args.output else None
     lines = ["# Baking onto other rigs (retargeting)", ""] + table(result)
     if output is not None and not args.no_preview:
-        import render_preview
+        from devkit import render_preview
         output.mkdir(parents=True, exist_ok=True)
         pv = rigify_preview(addon, harness, harness.database(addon), rigs["rigify"], output / "rigify_preview",
                             render_preview)

@@ -33,11 +33,10 @@ import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
 REPO_DIR = BENCH_DIR.parent
-sys.path.insert(0, str(BENCH_DIR))
 
 import numpy as np  # noqa: E402
 
-import path_suite  # noqa: E402
+from devkit import path_suite  # noqa: E402
 
 SIZES = (10_000, 50_000, 100_000)     # database frames (with mirrors)
 JITTER_DEG = 2.0                      # each copy: every bone turned by a constant rotation up to this
@@ -149,7 +148,6 @@ def time_searches(indices, calls, repeats=SEARCH_REPEATS):
 
 def worker(clips_file, frames, cache_dir):
     """One size: build, cache save and load, search timings. Returns a dict (JSON-able)."""
-    sys.path.insert(0, str(REPO_DIR))
     import core.database
     import core.matching
     import core.path
@@ -204,7 +202,7 @@ def worker(clips_file, frames, cache_dir):
 def build_size(clips_file, frames, cache_dir, log=print):
     """Run `worker` for one size in a fresh Python process; its dict."""
     out = pathlib.Path(cache_dir) / f"scale_{frames}.json"
-    code = (f"import sys; sys.path.insert(0, {str(BENCH_DIR)!r}); import json, bench_scale_database as b; "
+    code = ("import json; from benchmarks import bench_scale_database as b; "
             f"r = b.worker({str(clips_file)!r}, {int(frames)}, {str(cache_dir)!r}); "
             f"open({str(out)!r}, 'w').write(json.dumps(r))")
     # BLAS on one thread: the brute scan's CPU time is its work (two threads on a shared
@@ -224,7 +222,7 @@ def bake_ms_per_frame(addon, target, db_key, mode, names=BAKE_PATHS, repeats=2):
     suite paths `names` with facing `mode` on the database `db_key`; keys written, each new
     action removed again."""
     import bpy
-    import harness
+    from devkit import harness
     scene = bpy.context.scene
     position, heading = harness.character_start(addon, target)
     wall = cpu = frames = 0
@@ -406,7 +404,7 @@ def main(argv=None):
     parser.add_argument("--json", default=None)
     parser.add_argument("--plot", default=None)
     args = parser.parse_args(argv)
-    import harness
+    from devkit import harness
     import bpy
     addon = harness.load_addon()
     harness.sample_scene(addon, 30)

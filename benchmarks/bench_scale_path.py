@@ -16,14 +16,12 @@ cost per bake, reported apart. Wall-clock stage timings are noisy on a shared ma
 import argparse
 import json
 import pathlib
-import sys
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH_DIR))
 
 
-import path_suite  # noqa: E402
+from devkit import path_suite  # noqa: E402
 
 DURATIONS_S = (10.0, 60.0, 600.0)     # drawn duration of the walk
 MODES = ("TANGENT", "PACE")
@@ -68,7 +66,7 @@ def run(addon, target, durations_s=DURATIONS_S, modes=MODES, repeats=REPEATS, lo
     is once per bake and reported apart. Per path and mode the best of `repeats` bakes by
     that CPU time (other processes share the machine); the stage split is that bake's
     BakeResult.timings_s (wall clock)."""
-    import harness
+    from devkit import harness
     position, heading = harness.character_start(addon, target)
     points, times = winding_walk(durations_s[0])
     harness.make_path(addon, path_suite.place(points, position, heading), times, name="Scale Path")
@@ -126,7 +124,7 @@ def interleaved_ratio(addon, target, mode, short_s, long_s, position, heading, c
     time counted that spin on every short bake (half its cost) and on one chunk in many of
     the long one. {'short_ms_per_frame', 'long_ms_per_frame', 'ratio'}."""
     import bpy
-    import harness
+    from devkit import harness
 
     def job(duration_s):
         points, times = winding_walk(duration_s)
@@ -223,7 +221,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=REPEATS)
     parser.add_argument("--json", default=None)
     args = parser.parse_args(argv)
-    import harness
+    from devkit import harness
     import bpy
     addon = harness.load_addon()
     harness.sample_scene(addon, 30)

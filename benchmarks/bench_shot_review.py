@@ -8,14 +8,12 @@ Every bake is an operator bake read back from Blender (frame_set), TANGENT facin
 
 import contextlib
 import pathlib
-import sys
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import path_suite  # noqa: E402
-import shot_review  # noqa: E402
+from devkit import path_suite  # noqa: E402
+from devkit import shot_review  # noqa: E402
 
 CORNER_PATH = "zigzag"
 

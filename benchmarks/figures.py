@@ -6,10 +6,7 @@ evaluates the add-on's core.trajectory on an illustrative path of its own.
 matplotlib is a development dependency (requirements-dev.txt); the add-on never imports it.
 """
 
-import pathlib
-import sys
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import matplotlib  # noqa: E402
 
@@ -17,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import goals  # noqa: E402
+from devkit import goals  # noqa: E402
 
 PATH_STYLE = dict(color="0.72", lw=5, solid_capstyle="round", zorder=1)
 HIPS_STYLE = dict(color="k", lw=1.2, zorder=3)

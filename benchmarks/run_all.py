@@ -24,16 +24,14 @@ import pathlib
 import platform
 import shutil
 import subprocess
-import sys
 import time
 
 BENCH_DIR = pathlib.Path(__file__).resolve().parent
 REPO_DIR = BENCH_DIR.parent
-sys.path.insert(0, str(BENCH_DIR))
 
 import numpy as np  # noqa: E402
 
-import goals  # noqa: E402
+from devkit import goals  # noqa: E402
 
 TIMING_REPEATS = 5          # operator bakes per path and facing mode; the best is reported
 FACING_COUNT = 20           # random corner and smooth walks each in the PACE/TANGENT comparison
@@ -542,13 +540,13 @@ def main(argv=None):
     output.mkdir(parents=True, exist_ok=True)
     (output / "paths").mkdir(exist_ok=True)
 
-    import harness  # sets BLENDER_USER_RESOURCES before bpy loads
+    from devkit import harness  # sets BLENDER_USER_RESOURCES before bpy loads
     import bpy
     import bench_bake
     import bench_database
     import figures
-    import path_suite
-    import render_preview
+    from devkit import path_suite
+    from devkit import render_preview
 
     report = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), commit=git_commit(),
                   quick=args.quick, machine=machine_info(), timing_repeats=TIMING_REPEATS, facing_seed=FACING_SEED)

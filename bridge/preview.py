@@ -12,11 +12,14 @@ import numpy as np
 
 from ..core.errors import MotionMatchingError
 from ..core.skeleton import find_roles
-from ..preferences import usable_cache_directory
 from . import armature, bake, pace, request, store
 
 _path_cache = {"key": None, "path": None, "error": None}
 _start_cache = {"key": None, "value": None}
+# () -> (directory or None, warning or None): the add-on's cache directory, handed in by
+# operators.register (preferences.usable_cache_directory; bridge/ reads no preferences).
+# Called only when the path is rebuilt. None (not registered): no cache directory.
+cache_directory = None
 
 
 def stable_hash(data):
@@ -108,7 +111,7 @@ def cached_path(scene):
         # drawn: the marks' targets are read where they are (request.marks_of; no frame
         # changes in a draw), which does not change the path's timing
         marks = request.marks_of(ob, settings.frame_start, _scene_fps(settings), scene)
-        baking = request.from_scene(scene, usable_cache_directory()[0], marks=marks)
+        baking = request.from_scene(scene, cache_directory()[0] if cache_directory else None, marks=marks)
         db = store.get(baking.database_key, baking.cache_dir)
         try:
             network = pace.network_for(db, baking.cache_dir)[0] if baking.pace_untimed and db is not None else None

@@ -114,9 +114,11 @@ def match_settings(settings):
 
 
 def bone_map(settings):
-    """(role, bone) pairs the user set by hand in the Database panel."""
-    from ..properties import role_overrides
-    return tuple(sorted(role_overrides(settings).items()))
+    """(role, bone) pairs the user set by hand in the Database panel: its bone_<role> fields
+    (properties.ROLE_PROPERTIES, read here as properties.role_overrides reads them)."""
+    from ..core.skeleton import ROLES
+    return tuple(sorted((role, getattr(settings, "bone_" + role)) for role in ROLES
+                        if getattr(settings, "bone_" + role)))
 
 
 def _action_curves(ob):

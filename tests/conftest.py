@@ -44,9 +44,9 @@ def _bpy():
 @pytest.fixture(scope="session")
 def addon():
     """The enabled add-on module (``bl_ext.pytest_repo.path_motion_matching``), loaded once
-    by the development harness (benchmarks/harness.py) as Blender loads an extension."""
+    by the development harness (devkit/harness.py) as Blender loads an extension."""
     _bpy()
-    from benchmarks import harness
+    from devkit import harness
     module = harness.load_addon(REPO_MODULE)
     yield module
     harness.unload_addon(module)

@@ -73,8 +73,7 @@ import tempfile
 import time
 
 REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path[:0] = [os.path.join(REPO_DIR, "tools"), os.path.join(REPO_DIR, "benchmarks")]
-import path_files  # noqa: E402  (plain Python, no bpy)
+from tools import path_files  # noqa: E402  (plain Python, no bpy)
 ADDON_ID = "path_motion_matching"
 REPO_MODULE = "batch_bake_repo"
 DEMO_BVH = os.path.join(REPO_DIR, "data", "mocap", "accad_male2")
@@ -356,7 +355,7 @@ def enable_addon():
         if name == ADDON_ID or name.endswith("." + ADDON_ID):
             log(f"using the add-on already enabled in the user preferences ({name})")
             return sys.modules[name]
-    import harness        # the development harness (imports bpy: after isolate_user_resources)
+    from devkit import harness  # the development harness (imports bpy: after isolate_user_resources)
     try:
         return harness.load_addon(REPO_MODULE)
     except harness.AddonLoadError as e:
@@ -619,12 +618,12 @@ def run(args):
 
 
 def render_result_preview(addon, scene, target, folder, final_folder):
-    """A contact sheet of the baked result (benchmarks/render_preview.py) rendered into
+    """A contact sheet of the baked result (devkit/render_preview.py) rendered into
     `folder` (moved to `final_folder` afterwards), after saving, so the preview's helper
     objects never reach the output file."""
-    import harness
+    from devkit import harness
     import numpy as np
-    import render_preview
+    from devkit import render_preview
     settings = scene.motion_matching
     result = addon.bridge.bake.result_for(settings.result_action)
     db = addon.bridge.store.get(settings.database_key)

@@ -34,7 +34,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import harness, path_suite
+from devkit import harness, path_suite
 from conftest import ACCAD_DIR, CMU_CLIP, REPO_DIR, grease_pencils
 
 WALK = ACCAD_DIR / "Male2_B9_WalkTurnLeft90.bvh"

@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import goals, harness, path_suite
+from devkit import goals, harness, path_suite
 from conftest import scene_snapshot
 
 FPS = goals.FPS
@@ -232,7 +232,7 @@ def test_pace_is_no_worse_than_tangent_and_better_at_corners(addon, world, witho
     models are compared on the matched motion, foot locking off: the lock's body move
     toward planted feet is the same post-process for both (the suite test holds the
     locked bakes to the goals)."""
-    from benchmarks import bench_facing_paths
+    from devkit import facing_paths as bench_facing_paths
     target, db = world
     sets = bench_facing_paths.path_sets(count=8)
     for name, (points, times) in sets["suite"].items():
@@ -313,7 +313,7 @@ def test_every_corner_walk_finishes_with_both_facing_models(addon, world):
     and 5 of the 20 untimed ones). The matcher now sees no progress along the path and
     leaves the clips it cycled (core.matching.MatchSettings.stall_window_s): every walk
     ends at the path's end, with both facing models."""
-    from benchmarks import bench_facing_paths
+    from devkit import facing_paths as bench_facing_paths
     target, db = world
     sets = bench_facing_paths.path_sets(count=20)
     result = bench_facing_paths.compare(addon, db, target, {k: sets[k] for k in ("corners", "corners_untimed")},

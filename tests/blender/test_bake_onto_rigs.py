@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import goals, harness, path_suite, shot_review
+from devkit import goals, harness, path_suite, shot_review
 from conftest import scene_snapshot
 
 FPS = goals.FPS

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import bvh_dialects
-from benchmarks import goals, harness, path_suite
+from devkit import goals, harness, path_suite
 from conftest import ACCAD_DIR, REPO_DIR, import_clips
 
 BANDAI_DIR = REPO_DIR.parent / "shared" / "data" / "mocap" / "bandai_dataset1"

@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import goals, harness, path_suite
+from devkit import goals, harness, path_suite
 from conftest import ACCAD_DIR, scene_snapshot
 
 CLIPS = ("Male2_A1_Stand.bvh", "Male2_B3_Walk.bvh", "Male2_B9_WalkTurnLeft90.bvh")

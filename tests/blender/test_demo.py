@@ -20,8 +20,7 @@ PLANTED_SPEED_M_S = 0.15      # a toe tip slower than this, and low, is planted
 # Run in a fresh Blender on the saved file: what a user opening out/demo.blend gets.
 READ_BACK = r"""
 import json, sys
-sys.path.insert(0, sys.argv[1])
-from benchmarks import harness
+from devkit import harness
 import bpy
 import numpy as np
 bpy.ops.wm.open_mainfile(filepath=sys.argv[2])
@@ -125,7 +124,7 @@ def test_the_demo_character_stands_in_its_modelled_pose_on_the_floor(addon, scen
     and the T-pose action on the rig."""
     import importlib
     import bpy
-    from benchmarks import harness
+    from devkit import harness
     staging = importlib.import_module(f"{addon.__name__}.bridge.staging")     # the batch bake's own module
     rig, body = staging.demo_character(scene, "Demo")
     m = np.array(rig.matrix_world)

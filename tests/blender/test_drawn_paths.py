@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import bench_directing, goals, harness, path_suite
+from devkit import directing as bench_directing, goals, harness, path_suite
 
 FPS = 30
 PAUSE_S = 2.0

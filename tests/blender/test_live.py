@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import bpy
 import pytest
 
-from benchmarks import bench_directing, harness
+from devkit import directing as bench_directing, harness
 
 FPS = 24
 

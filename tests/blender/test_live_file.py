@@ -5,7 +5,7 @@ live result is that of the scene as saved, and baking at load when the result is
 import bpy
 import numpy as np
 
-from benchmarks import bench_directing, harness, path_suite
+from devkit import directing as bench_directing, harness, path_suite
 
 FPS = 24
 

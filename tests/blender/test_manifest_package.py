@@ -44,7 +44,7 @@ def package_zip(tmp_path_factory):
 def test_package_leaves_dev_files_out(package_zip):
     names = zipfile.ZipFile(package_zip[0]).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    assert not [n for n in names if n.startswith(("tests/", "benchmarks/", ".venv/", ".ci/", ".git/"))]
+    assert not [n for n in names if n.startswith(("tests/", "benchmarks/", "devkit/", ".venv/", ".ci/", ".git/"))]
     assert "data/mocap/LICENSE-DATA.md" in names
     wheels = sorted(n for n in names if n.endswith(".whl"))
     # One scipy wheel per Python of the supported Blenders: 3.11 (4.5, 5.0, 5.1), 3.13 (5.2).

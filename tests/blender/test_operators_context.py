@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import harness
+from devkit import harness
 from conftest import ACCAD_DIR, HAS_TORCH
 
 CLIPS = ["Male2_B3_Walk.bvh", "Male2_B9_WalkTurnLeft90.bvh", "Male2_B12_WalkTurnRight90.bvh",

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from mathutils import Matrix
 
-from benchmarks import goals, harness
+from devkit import goals, harness
 
 FPS = goals.FPS
 SAME_WITHIN = 0.10            # a figure on the imported rig within this share of the applied rig's

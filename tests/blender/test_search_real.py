@@ -5,8 +5,8 @@ best from the index the bake uses, from the brute scan and from the k-d boxes.""
 import bpy  # noqa: F401  (Blender tests: the add-on fixture loads it)
 import pytest
 
-from benchmarks import harness, path_suite
-from benchmarks.bench_search import exhaustive
+from devkit import harness, path_suite
+from devkit.search_features import exhaustive
 
 PATHS = ("zigzag", "run_20m", "slow_then_fast")   # walks, a run and a change of gait: gait costs matter
 

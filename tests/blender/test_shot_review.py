@@ -6,7 +6,7 @@ import bpy
 import numpy as np
 import pytest
 
-from benchmarks import goals, harness, path_suite, shot_review
+from devkit import goals, harness, path_suite, shot_review
 
 FPS = goals.FPS
 WALKS = ("straight_walk", "zigzag", "figure8", "hairpin", "off_path_start", "stop_and_go")

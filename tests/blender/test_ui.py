@@ -229,8 +229,7 @@ def test_panels_draw_with_a_broken_path_and_a_deleted_target(scene, ui):
 
 REAL_LAYOUT_SCRIPT = """
 import os, sys
-sys.path.insert(0, sys.argv[1])
-import batch_bake
+from tools import batch_bake
 batch_bake.isolate_user_resources()
 import bpy, numpy as np
 addon = batch_bake.enable_addon()

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from benchmarks.bench_search import controller_queries, exhaustive, motion_like_features
+from devkit.search_features import controller_queries, exhaustive, motion_like_features
 from core import search
 
 

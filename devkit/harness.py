@@ -19,8 +19,7 @@ os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="pmm_ben
 import bpy  # noqa: E402  (after BLENDER_USER_RESOURCES is set)
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(REPO_DIR / "benchmarks"))
-import path_suite  # noqa: E402
+from . import path_suite  # noqa: E402
 
 
 class AddonLoadError(RuntimeError):
