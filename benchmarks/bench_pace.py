@@ -146,7 +146,7 @@ def plot(addon, summary, path):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", default="out/bench", help="directory for pace_facing.json and .png")
-    parser.add_argument("--database", help="a database .npz (core.database.save); default: build ACCAD")
+    parser.add_argument("--database", help="a database .npz (core.database_cache.save); default: build ACCAD")
     parser.add_argument("--epochs", type=int, default=None, help="default: pace_train.TrainSettings'")
     parser.add_argument("--hidden", type=int, default=None, help="default: pace_train.TrainSettings'")
     parser.add_argument("--seed", type=int, default=0)
@@ -157,7 +157,7 @@ def main(argv=None):
     from devkit import harness
     addon = harness.load_addon()
     if args.database:
-        db = addon.core.database.load(args.database)
+        db = addon.core.database_cache.load(args.database)
     else:
         harness.import_database_scene()
         db = harness.database(addon)

@@ -148,7 +148,9 @@ def time_searches(indices, calls, repeats=SEARCH_REPEATS):
 
 def worker(clips_file, frames, cache_dir):
     """One size: build, cache save and load, search timings. Returns a dict (JSON-able)."""
+    import core.clip
     import core.database
+    import core.database_cache
     import core.matching
     import core.path
     import core.quat
@@ -164,14 +166,14 @@ def worker(clips_file, frames, cache_dir):
     build_s, build_cpu_s = time.perf_counter() - wall, time.process_time() - cpu
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     db.key = f"scale{db.frame_count}"
-    path = core.database.cache_path(cache_dir, db.key)
+    path = core.database_cache.cache_path(cache_dir, db.key)
     started = time.perf_counter()
-    core.database.save(db, path)
+    core.database_cache.save(db, path)
     save_s = time.perf_counter() - started
     loads = []
     for _ in range(3):   # the first just after writing; the best of three (the page cache warm)
         wall, cpu = time.perf_counter(), time.process_time()
-        loaded = core.database.load(path, db.key)
+        loaded = core.database_cache.load(path, db.key)
         loads.append((time.perf_counter() - wall, time.process_time() - cpu))
         if loaded is None:
             raise RuntimeError(f"the cache {path} did not load back")
@@ -266,12 +268,12 @@ def run(addon, target, sizes=SIZES, modes=MODES, log=print):
     # Plain arrays and the core dataclasses: the worker imports core from the checkout.
     clips_file.write_bytes(pickle.dumps(dict(clips=[_plain(c) for c in clips], args=args)))
     rows = []
-    store, database = addon.bridge.store, addon.core.database
+    store, database_cache = addon.bridge.store, addon.core.database_cache
     saved_key = scene.motion_matching.database_key
     for frames in sizes:
         log(f"  {frames} frames: building in a fresh process ...")
         row = build_size(clips_file, frames, work, log)
-        db, problem = database.read(row["cache_path"], row["key"])
+        db, problem = database_cache.read(row["cache_path"], row["key"])
         if db is None:
             raise RuntimeError(f"the {frames}-frame cache did not load in Blender: {problem}")
         store.put(db)
@@ -288,7 +290,7 @@ def run(addon, target, sizes=SIZES, modes=MODES, log=print):
             ", ".join(f"{m} {b['ms_per_frame']:.2f} ms/frame (" +
                       " ".join(f"{k} {v:.2f}" for k, v in b["stage_ms_per_frame"].items()) + ")"
                       for m, b in row["bake"].items()))
-        store._databases.pop(db.key, None)   # (no public removal) free it before the next size
+        store.drop(db.key)                   # free it before the next size
     scene.motion_matching.database_key = saved_key
     shutil.rmtree(work, ignore_errors=True)
     return dict(rows=rows, goals=GOALS, jitter_deg=JITTER_DEG, tempo=TEMPO, search_paths=list(SEARCH_PATHS),
@@ -303,9 +305,9 @@ def _plain(clip):
 
 
 def _clip(core, fields):
-    """`_plain`'s dict back as the worker's core.database.ClipData."""
+    """`_plain`'s dict back as the worker's core.clip.ClipData."""
     fields = dict(fields, skeleton=core.skeleton.Skeleton(**fields["skeleton"]))
-    return core.database.ClipData(**fields)
+    return core.clip.ClipData(**fields)
 
 
 # ---------------------------------------------------------------------------------------
@@ -353,7 +355,7 @@ def table_lines(result):
               f"The bundled clips tiled: every copy's bones turned by up to {result['jitter_deg']:g} degrees and "
               f"played up to {100 * result['tempo']:g}% faster or slower. Build: core.database.build in a fresh "
               "process (peak: its whole resident memory, the Python, numpy and scipy modules and the clips included). "
-              "Cache load: core.database.load of the .npz just written, best of 3 (the first in brackets: the "
+              "Cache load: core.database_cache.load of the .npz just written, best of 3 (the first in brackets: the "
               "page cache may not hold the file yet). Search: every search core.matching.simulate made along "
               f"{', '.join(result['search_paths'])} (TANGENT), with its exclusions and gait and repetition row "
               "costs (the repetition cost added per search, as the matcher does, in the timing), "

@@ -12,7 +12,7 @@ import tempfile
 import bpy
 import numpy as np
 
-from ..core import bvh, database, quat
+from ..core import bvh, clip_checks, quat
 from . import armature
 from .armature import SOURCE_FPS_PROP
 
@@ -59,10 +59,10 @@ def check_files(paths, scale=None, database_fps=30.0, mirror=True, fps=None):
         bvh.check_motion(path, header, factor, database_fps, mirror)
         checked.append((path, header, unit, factor, found.up_axis))
         values += header.frame_count * header.channel_count
-    need = values * database.IMPORT_BYTES_PER_VALUE
-    if need > database.MEMORY_LIMIT_BYTES:
+    need = values * clip_checks.IMPORT_BYTES_PER_VALUE
+    if need > clip_checks.MEMORY_LIMIT_BYTES:
         raise bvh.BVHError(f"{len(paths)} files of {values:,} motion values need about {need / 1e9:.1f} GB to "
-                           f"import, over the {database.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; import them in parts")
+                           f"import, over the {clip_checks.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; import them in parts")
     return checked
 
 

@@ -2,7 +2,7 @@
 
 import os
 
-from ..core import database
+from ..core import database, database_cache
 
 _databases = {}
 
@@ -13,14 +13,14 @@ def put(db):
 
 def get(key, cache_dir=None):
     """The database with this cache key, from memory or the cache directory; else None.
-    A cache file that fails its checks (core.database.read) is deleted, so that it is
+    A cache file that fails its checks (core.database_cache.read) is deleted, so that it is
     rebuilt and never read again; the reason is kept for `take_cache_problem`."""
     if not key:
         return None
     db = _databases.get(key)
     if db is None and cache_dir:
-        path = database.cache_path(cache_dir, key)
-        db, problem = database.read(path, expected_key=key)
+        path = database_cache.cache_path(cache_dir, key)
+        db, problem = database_cache.read(path, expected_key=key)
         if problem:
             _discard(path, problem)
         if db is not None:
@@ -48,6 +48,11 @@ def take_cache_problem():
     return problem
 
 
+def drop(key):
+    """Forget the database with this cache key in memory (its cache file stays)."""
+    _databases.pop(key, None)
+
+
 def clear():
     _databases.clear()
 
@@ -56,7 +61,7 @@ def load_or_build(clips, cache_dir, fps, mirror, weights, role_overrides, progre
     """(db, from_cache, cache_error): the cached database for these clips and settings, or a
     fresh build saved to the cache (over an unusable cache file, which is reported). A cache
     that cannot be written is reported, not fatal."""
-    key = database.content_key(clips, fps, mirror, weights, role_overrides)
+    key = database_cache.content_key(clips, fps, mirror, weights, role_overrides)
     take_cache_problem()
     db = get(key, cache_dir)
     if db is not None:
@@ -67,7 +72,7 @@ def load_or_build(clips, cache_dir, fps, mirror, weights, role_overrides, progre
     put(db)
     if cache_dir:
         try:
-            database.save(db, database.cache_path(cache_dir, key))
+            database_cache.save(db, database_cache.cache_path(cache_dir, key))
         except OSError as e:
             cache_error = f"could not write the cache in '{cache_dir}' ({e.strerror}); the database is kept in memory"
     return db, False, cache_error

@@ -2,7 +2,7 @@
 
 Blender's importer does the real import; this module answers "will Blender's importer
 read this file, and is its motion sane?" with a clear message naming the line or frame,
-and "what length unit does its skeleton use?". The limits are core.database's block.
+and "what length unit does its skeleton use?". The limits are core.clip_checks's block.
 """
 
 import os
@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import database
+from . import clip_checks
 from .errors import MotionMatchingError
 
 # Length units met in practice (metres per file unit).
@@ -27,8 +27,8 @@ ADULT_HIP_HEIGHT_M = 0.95     # the hips above the lowest toe or foot joint, as 
 ADULT_HEIGHT_M = 1.7          # the whole skeleton's height, for one without named hips and feet
 UNIT_SAMPLE_FRAMES = 64       # the motion rows (spread over the clip) units and the up axis are read from
 # A file larger than this is refused unread: the most motion values the import's memory
-# limit allows (core.database.IMPORT_BYTES_PER_VALUE) at 32 characters each.
-MAX_FILE_BYTES = database.MEMORY_LIMIT_BYTES // database.IMPORT_BYTES_PER_VALUE * 32
+# limit allows (core.clip_checks.IMPORT_BYTES_PER_VALUE) at 32 characters each.
+MAX_FILE_BYTES = clip_checks.MEMORY_LIMIT_BYTES // clip_checks.IMPORT_BYTES_PER_VALUE * 32
 
 
 class BVHError(MotionMatchingError):
@@ -239,7 +239,7 @@ def read_header(path, fps=None):
     '{', OFFSET and, for joints, CHANNELS), finite OFFSETs, known channel names, that
     `Frames:` is at least 1 and equals the number of motion rows, that every row holds the
     channel count of finite numbers, that the frame time is within the limits
-    (core.database.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S) and, before the rows are read,
+    (core.clip_checks.MIN_FRAME_TIME_S .. MAX_FRAME_TIME_S) and, before the rows are read,
     that they fit in the import's memory limit. fps: the frame rate the user sets for the
     clip instead of its Frame Time (then the header's `frame_time_s` is 1 / fps).
     """
@@ -249,7 +249,7 @@ def read_header(path, fps=None):
         raise BVHError(f"Cannot read '{path}': {e.strerror}") from e
     if size > MAX_FILE_BYTES:
         raise BVHError(f"'{path}' is {size / 1e6:,.0f} MB, more than a clip that fits the "
-                       f"{database.MEMORY_LIMIT_BYTES / 1e9:g} GB import limit can hold: split it")
+                       f"{clip_checks.MEMORY_LIMIT_BYTES / 1e9:g} GB import limit can hold: split it")
     raw_lines = _decode(path).splitlines()
     lines, body_start = _header_lines(raw_lines)
     if not lines or lines[0][1][0].upper() != "HIERARCHY":
@@ -260,14 +260,14 @@ def read_header(path, fps=None):
         frame_time_s = 1.0 / fps
     if frame_count < 1:
         raise BVHError(f"'{path}' holds no motion (Frames: {frame_count})")
-    problem = database.frame_time_problem(frame_time_s)
+    problem = clip_checks.frame_time_problem(frame_time_s)
     if problem:
         raise BVHError(f"'{path}': {problem}")
     channel_count = sum(len(c) for c in channels)
-    need = frame_count * channel_count * database.IMPORT_BYTES_PER_VALUE
-    if need > database.MEMORY_LIMIT_BYTES:
+    need = frame_count * channel_count * clip_checks.IMPORT_BYTES_PER_VALUE
+    if need > clip_checks.MEMORY_LIMIT_BYTES:
         raise BVHError(f"'{path}': {frame_count:,} frames of {channel_count} channels need about "
-                       f"{need / 1e9:.1f} GB to import, over the {database.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; "
+                       f"{need / 1e9:.1f} GB to import, over the {clip_checks.MEMORY_LIMIT_BYTES / 1e9:g} GB limit; "
                        f"split the clip")
     body = "\n".join(raw_lines[body_start:])
     counts = _values_per_line(body)
@@ -284,7 +284,7 @@ def read_header(path, fps=None):
         bad = next(r for r in rows if not all(_number_like(t) for t in raw_lines[body_start + r].split()))
         raise BVHError(f"'{path}' line {body_start + bad + 1}: the motion data holds a value that is not a number")
     motion = values.reshape(frame_count, channel_count)
-    bad = database.first_non_finite(motion)
+    bad = clip_checks.first_non_finite(motion)
     if bad is not None:
         raise BVHError(f"'{path}' line {body_start + rows[bad] + 1} (frame {bad + 1}): the motion data holds NaN "
                        f"or infinite values")
@@ -303,18 +303,18 @@ def _number_like(token):
 
 def check_motion(path, header, metres_per_unit, database_fps, mirror=True):
     """Raise BVHError naming the file (and the frame) when its motion breaks a limit of
-    core.database: a root jump faster than MAX_ROOT_SPEED_M_S (in metres after the unit
+    core.clip_checks: a root jump faster than MAX_ROOT_SPEED_M_S (in metres after the unit
     scale), or a length whose import or build would not fit in MEMORY_LIMIT_BYTES."""
     body = body_root_positions(header)
     if body is not None:
-        jump = database.first_root_jump(body * metres_per_unit, header.fps)
+        jump = clip_checks.first_root_jump(body * metres_per_unit, header.fps)
         if jump is not None:
             frame, speed = jump
             raise BVHError(f"'{path}': the root jumps at {speed:,.1f} m/s between frames {frame} and {frame + 1} "
-                           f"(over {database.MAX_ROOT_SPEED_M_S:g} m/s, faster than a human moves; check the "
+                           f"(over {clip_checks.MAX_ROOT_SPEED_M_S:g} m/s, faster than a human moves; check the "
                            f"motion data or the scale)")
     duration_s = (header.frame_count - 1) * header.frame_time_s
-    problem = database.clip_size_problem(duration_s, len(header.joint_names), database_fps, mirror)
+    problem = clip_checks.clip_size_problem(duration_s, len(header.joint_names), database_fps, mirror)
     if problem:
         raise BVHError(f"'{path}': {problem}")
 

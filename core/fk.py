@@ -5,7 +5,7 @@ Blender's pose-bone chain (BLENDER_NOTES 2.3), with R_i the rest matrix (armatur
     child: Pose_i = Pose_parent . (R_parent^-1 . R_i) . T(loc_i) . R(q_i)
 Rotations are quaternions (w, x, y, z). The root bone carries a location (root_location);
 other bones only where `locations` are given (a BVH with position channels on every joint,
-read before the skeleton is rooted at its hips: core.database.body_rooted). Bone scale is 1.
+read before the skeleton is rooted at its hips: core.clip.body_rooted). Bone scale is 1.
 """
 
 import numpy as np

@@ -186,7 +186,7 @@ def simulate(db, index, path, start_position, start_heading, start_pose=None, se
 
 def simulation_steps(db, index, path, start_position, start_heading, start_pose=None, settings=None,
                      facing=None, chunk_frames=30, record=False):
-    """Motion matching along `path` (core.path.Path) as a generator.
+    """Motion matching along `path` (core.path.Path) as a generator (a Matcher stepped to the end).
 
     db: core.database.Database; index: core.search.SearchIndex over db.normalised_features.
     start_position (2,) metres, start_heading radians: where the character stands.
@@ -195,47 +195,110 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
     can show progress and cancel); returns the Simulation at db.fps. record: keep every
     search's query and every future trajectory in the Simulation (queries, futures).
     """
-    settings = settings or MatchSettings()
-    facing = facing or FacingModel()
-    fps = db.fps
-    dt = 1.0 / fps
-    max_duration_s = settings.max_duration_s if settings.max_duration_s > 0 else \
-        automatic_max_duration_s(path, db, settings)
-    max_frames = int(max_duration_s * fps)
-    search_frames = max(1, int(round(settings.search_interval_s * fps)))
-    exclude_frames = max(search_frames, int(round(settings.exclude_s * fps)))
-    norm = db.normalised_features
-    times = feat.FUTURE_TIMES_S
-    # A frame costs what the frames it leads to before the next search cost: a stand that
-    # a run starts from is a run's frame for a walking path. Prepared once per gait for the
-    # index (core.search.RowCost: the search bounds whole boxes of frames by their least
-    # cost); the repetition cost is a sparse addition per search, on the rows played lately.
-    gait_costs = {g: index.row_cost(settings.gait_cost * gait.mismatch_ahead(g, db.gait, db.clip_index,
-                                                                             search_frames))
-                  for g in (gait.STAND, gait.WALK, gait.RUN)}
-    untagged = {tag: settings.tag_cost * ~gait.rows_with_tag(db.clip_tags, db.clip_index, tag)
-                for _, _, tag in settings.tag_segments}
-    tagged_costs = {}                       # (gait, tag) -> RowCost, made when first asked for
+    matcher = Matcher(db, index, path, start_position, start_heading, start_pose, settings, facing, record)
+    while matcher.step():
+        if matcher.frame % chunk_frames == 0:
+            yield matcher.fraction_done()
+    return matcher.simulation()
 
-    def gait_row_cost(g, s_now):
+
+class Matcher:
+    """Motion matching along `path`, one database frame per `step()`.
+
+    Each step records the frame playing, moves the root by its root motion (the velocity
+    change of the last jump smoothed out, _play_root_motion), pulls it toward the path
+    (_correct_toward_path), picks the next row (the next frame, or a search's better
+    candidate: _search, _transition), watches for a stall (_stalled) and for the end
+    (_arrival). Arguments as simulation_steps'; the first search runs on construction
+    (MatchingError when no frame can start).
+    """
+
+    def __init__(self, db, index, path, start_position, start_heading, start_pose=None, settings=None,
+                 facing=None, record=False):
+        self.db, self.index, self.path, self.record = db, index, path, record
+        self.settings = settings = settings or MatchSettings()
+        self.facing = facing or FacingModel()
+        self.fps = fps = db.fps
+        self.dt = 1.0 / fps
+        self.max_duration_s = settings.max_duration_s if settings.max_duration_s > 0 else \
+            automatic_max_duration_s(path, db, settings)
+        self.max_frames = int(self.max_duration_s * fps)
+        self.search_frames = max(1, int(round(settings.search_interval_s * fps)))
+        self.exclude_frames = max(self.search_frames, int(round(settings.exclude_s * fps)))
+        self.norm = db.normalised_features
+        self._prepare_costs()
+
+        self.position = np.array(start_position, dtype=np.float64)[:2]
+        self.heading = float(start_heading)
+        self.facing.reset(self.position, self.heading)
+        self.s = nearest_forward(path, self.position, 0.0, max(settings.progress_window_m, 3.0))
+        self.queries, self.futures = [], []
+        self.follow_clock = settings.follow_clock or bool(path.pauses)
+        self.wait_frames = int(round(settings.plant_wait_s * fps))
+        self.waited = 0
+
+        self.rows, self.positions, self.headings, self.progress_s, self.transitions = [], [], [], [], []
+        self.future = self._make_future()
+        self.row = self._first_row(start_pose)
+
+        self.vel_offset = np.zeros(3)       # inertialized root velocity (x, y local m/s; turn rad/s)
+        self.vel_offset_v = np.zeros(3)
+        self.timer = self.search_frames
+        self.last_tangent = path.tangent_at(self.s)
+        self.last_speed = path.speed_at(self.s)
+        self.still_s = 0.0
+        self.arrival_s = 0.0
+        self.arrived = self.capped = False
+        self.end_reason = 'cap'
+        self.searches = 1
+        self.stall_frames = max(1, int(round(settings.stall_window_s * fps)))
+        self.ban_frames = int(round(settings.stall_ban_s * fps))
+        self.progress_frame, self.progress_mark_s = 0, self.s   # last frame progress was made (or none asked)
+        self.banned, self.ban_until = (), -1                     # clip row ranges left out of searches, until frame
+        self.recoveries = 0
+        self.end = path.position_at(path.length)
+        self.end_tangent = path.tangent_at(path.length)
+        self.played = np.zeros(max(self.max_frames, 1), np.int64)   # rows as an array (the repetition cost's slices)
+        self.frame = 0
+
+    # --- costs added to the matching cost ---------------------------------------------------
+
+    def _prepare_costs(self):
+        """A frame costs what the frames it leads to before the next search cost: a stand
+        that a run starts from is a run's frame for a walking path. Prepared once per gait
+        for the index (core.search.RowCost: the search bounds whole boxes of frames by their
+        least cost); the repetition cost is a sparse addition per search, on the rows
+        played lately."""
+        db, settings = self.db, self.settings
+        self.gait_costs = {g: self.index.row_cost(settings.gait_cost * gait.mismatch_ahead(
+            g, db.gait, db.clip_index, self.search_frames)) for g in (gait.STAND, gait.WALK, gait.RUN)}
+        self.untagged = {tag: settings.tag_cost * ~gait.rows_with_tag(db.clip_tags, db.clip_index, tag)
+                         for _, _, tag in settings.tag_segments}
+        self.tagged_costs = {}                  # (gait, tag) -> RowCost, made when first asked for
+        self.repetition_frames = float(np.float32(settings.repetition_window_s * self.fps))
+        self.repetition_cost = np.float32(settings.repetition_cost)
+
+    def _gait_row_cost(self, g, s_now):
+        settings = self.settings
         tag = next((t for lo, hi, t in settings.tag_segments if lo <= s_now < hi), None)
         if tag is None:
-            return gait_costs[g]
-        if (g, tag) not in tagged_costs:
-            tagged_costs[g, tag] = index.row_cost(settings.gait_cost * gait.mismatch_ahead(
-                g, db.gait, db.clip_index, search_frames) + untagged[tag])
-        return tagged_costs[g, tag]
+            return self.gait_costs[g]
+        if (g, tag) not in self.tagged_costs:
+            self.tagged_costs[g, tag] = self.index.row_cost(settings.gait_cost * gait.mismatch_ahead(
+                g, self.db.gait, self.db.clip_index, self.search_frames) + self.untagged[tag])
+        return self.tagged_costs[g, tag]
 
-    repetition_frames = float(np.float32(settings.repetition_window_s * fps))
-    repetition_cost = np.float32(settings.repetition_cost)
+    def _recent_rows(self, frame):
+        """The played rows within the repetition window of `frame` (the played-rows array's
+        slice: per-search work does not grow with the bake)."""
+        return self.played[max(0, int(np.floor(frame - self.repetition_frames)) + 1):len(self.rows)]
 
-    def replayed_ranges(frame):
+    def _replayed_ranges(self, frame):
         """Row ranges ((start, stop), ...) played max_plays_in_window times in the window."""
-        if settings.repetition_cost <= 0.0 or settings.max_plays_in_window <= 0 or not rows:
+        settings = self.settings
+        if settings.repetition_cost <= 0.0 or settings.max_plays_in_window <= 0 or not self.rows:
             return ()
-        # The window's slice of the played-rows array: per-search work does not grow with the bake.
-        recent = played[max(0, int(np.floor(frame - repetition_frames)) + 1):len(rows)]
-        seen, counts = np.unique(recent, return_counts=True)
+        seen, counts = np.unique(self._recent_rows(frame), return_counts=True)
         over = seen[counts >= settings.max_plays_in_window]
         if not len(over):
             return ()
@@ -244,40 +307,36 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
         stops = np.concatenate([over[gaps], over[-1:]]) + 1
         return tuple(zip(starts.tolist(), stops.tolist()))
 
-    def row_costs(frame, speed_m_s):
-        cost = gait_row_cost(int(gait.desired_gait(speed_m_s)), demand_s())
-        if settings.repetition_cost > 0.0 and rows:
+    def _row_costs(self, frame, speed_m_s):
+        cost = self._gait_row_cost(int(gait.desired_gait(speed_m_s)), self._demand_s())
+        if self.settings.repetition_cost > 0.0 and self.rows:
             # played[k] at frame k: the ones within the window (frame - k < window)
-            cost = cost.plus(played[max(0, int(np.floor(frame - repetition_frames)) + 1):len(rows)], repetition_cost)
+            cost = cost.plus(self._recent_rows(frame), self.repetition_cost)
         return cost
 
-    position = np.array(start_position, dtype=np.float64)[:2]
-    heading = float(start_heading)
-    facing.reset(position, heading)
-    s = nearest_forward(path, position, 0.0, max(settings.progress_window_m, 3.0))
+    # --- the path's demand ------------------------------------------------------------------
 
-    queries, futures = [], []
-    follow_clock = settings.follow_clock or bool(path.pauses)
-
-    def demand_s():
+    def _demand_s(self):
         """Arc length the path asks for now: the clock's (the frame about to play) or the character's."""
-        return float(path.arclength_after(0.0, len(rows) * dt)) if follow_clock else s
+        return float(self.path.arclength_after(0.0, len(self.rows) * self.dt)) if self.follow_clock else self.s
 
-    def clock_at_end():
+    def _clock_at_end(self):
         """True when the path's clock (follow_clock) has reached the end, or there is no clock."""
-        return not follow_clock or demand_s() >= path.length - 1e-9
+        return not self.follow_clock or self._demand_s() >= self.path.length - 1e-9
 
-    def make_future():
-        future = future_trajectory(path, demand_s(), position, times, settings.trajectory_mode,
-                                   settings.blend_range_s, on_clock=follow_clock)
+    def _make_future(self):
+        path, settings, position, heading = self.path, self.settings, self.position, self.heading
+        times = feat.FUTURE_TIMES_S
+        future = future_trajectory(path, self._demand_s(), position, times, settings.trajectory_mode,
+                                   settings.blend_range_s, on_clock=self.follow_clock)
         tangents = future.directions
-        future.directions = facing.directions(future, position, heading)
-        if record:
-            futures.append(dict(frame=len(rows), position=position.copy(), heading=heading,
-                                times=np.array(future.times_s), positions=np.array(future.positions),
-                                tangent=np.array(tangents), facing=np.array(future.directions),
-                                **facing.details(future)))
-        if future.arrived and clock_at_end() and \
+        future.directions = self.facing.directions(future, position, heading)
+        if self.record:
+            self.futures.append(dict(frame=len(self.rows), position=position.copy(), heading=heading,
+                                     times=np.array(future.times_s), positions=np.array(future.positions),
+                                     tangent=np.array(tangents), facing=np.array(future.directions),
+                                     **self.facing.details(future)))
+        if future.arrived and self._clock_at_end() and \
                 np.linalg.norm(path.position_at(path.length) - position) < settings.arrival_radius_m:
             # Close enough: ask to stand where we are, facing on, rather than for the small
             # shuffling steps that would bring the root onto the exact end point. On a
@@ -287,159 +346,199 @@ def simulation_steps(db, index, path, start_position, start_heading, start_pose=
             future.directions = np.tile([np.cos(end), np.sin(end)], (len(times), 1))
         return future
 
-    feet_features = (feat.LEFT_FOOT_POSITION, feat.RIGHT_FOOT_POSITION)
-    wait_frames = int(round(settings.plant_wait_s * fps))
-    waited = 0
+    def _first_row(self, start_pose):
+        """The row to start from: the best match of the start pose (or the mean pose) and the future."""
+        db = self.db
+        query = build_query(db, 0, self.future, self.position, self.heading)
+        query[feat.POSE] = db.feature_mean[feat.POSE] if start_pose is None else start_pose
+        row, _ = self.index.nearest(db.normalise(query), (), self._row_costs(0, self.path.speed_at(self._demand_s())))
+        if row < 0:
+            raise MatchingError("The motion database has no frame that can start a motion: "
+                                "every clip is shorter than the trajectory horizon")
+        return row
 
-    def moves_planted_foot(current, candidate):
-        for k, sl in enumerate(feet_features):
-            if db.contacts[current, k] and np.linalg.norm(
-                    db.features[current, sl][:2] - db.features[candidate, sl][:2]) > settings.plant_shift_m:
-                return True
-        return False
+    # --- one step ---------------------------------------------------------------------------
 
-    rows, positions, headings, progress_s, transitions = [], [], [], [], []
-    future = make_future()
-    query = build_query(db, 0, future, position, heading)
-    query[feat.POSE] = db.feature_mean[feat.POSE] if start_pose is None else start_pose
-    row, _ = index.nearest(db.normalise(query), (), row_costs(0, path.speed_at(demand_s())))
-    if row < 0:
-        raise MatchingError("The motion database has no frame that can start a motion: "
-                            "every clip is shorter than the trajectory horizon")
+    def step(self):
+        """Play one frame; False once the run has ended (arrived, stopped, walked past the
+        end, or at the duration cap: self.end_reason), True while it goes on."""
+        frame = self.frame
+        if frame >= self.max_frames:
+            self.capped = True
+            return False
+        self._record_frame()
+        velocity_world = self._play_root_motion()
+        tangent = self._correct_toward_path(velocity_world)
+        next_row, forced = self._next_frame_row()
+        speed_now = self.path.speed_at(self._demand_s())
+        asks_motion = not self.future.arrived and speed_now > self.settings.stall_min_speed_m_s
+        stalled = self._stalled(frame, next_row, asks_motion)
+        self.timer -= 1
+        if self.timer <= 0 or forced or stalled or self._demand_changed(tangent, speed_now):
+            next_row = self._search(frame, next_row, forced, stalled, tangent, speed_now, asks_motion)
+        self.row = next_row
+        self.frame = frame + 1
+        return not (self.future.arrived and self._arrival(velocity_world))
 
-    vel_offset = np.zeros(3)       # inertialized root velocity (x, y local m/s; turn rad/s)
-    vel_offset_v = np.zeros(3)
-    timer = search_frames
-    last_tangent = path.tangent_at(s)
-    last_speed = path.speed_at(s)
-    still_s = 0.0
-    arrival_s = 0.0
-    arrived = capped = False
-    end_reason = 'cap'
-    searches = 1
-    stall_frames = max(1, int(round(settings.stall_window_s * fps)))
-    ban_frames = int(round(settings.stall_ban_s * fps))
-    progress_frame, progress_mark_s = 0, s    # last frame progress was made (or none asked)
-    banned, ban_until = (), -1                # clip row ranges left out of searches, until frame
-    recoveries = 0
-    end = path.position_at(path.length)
-    end_tangent = path.tangent_at(path.length)
-    played = np.zeros(max(max_frames, 1), np.int64)   # rows as an array (the repetition cost's slices)
-    for frame in range(max_frames):
-        rows.append(row)
-        played[frame] = row
-        positions.append(position.copy())
-        headings.append(heading)
-        progress_s.append(s)
+    def _record_frame(self):
+        self.rows.append(self.row)
+        self.played[self.frame] = self.row
+        self.positions.append(self.position.copy())
+        self.headings.append(self.heading)
+        self.progress_s.append(self.s)
 
-        # Root motion of this frame, with the velocity change of the last jump smoothed out.
-        vel_offset, vel_offset_v = decay_spring_damper_exact(vel_offset, vel_offset_v, settings.halflife_s, dt)
-        motion = root_motion(db, row) + vel_offset
-        velocity_world = feat.to_world(motion[:2], heading)
-        position = position + velocity_world * dt
-        heading = heading + motion[2] * dt
+    def _play_root_motion(self):
+        """Move the root by this frame's root motion, with the velocity change of the last
+        jump smoothed out; returns the world velocity (2,) m/s."""
+        self.vel_offset, self.vel_offset_v = decay_spring_damper_exact(self.vel_offset, self.vel_offset_v,
+                                                                       self.settings.halflife_s, self.dt)
+        motion = root_motion(self.db, self.row) + self.vel_offset
+        velocity_world = feat.to_world(motion[:2], self.heading)
+        self.position = self.position + velocity_world * self.dt
+        self.heading = self.heading + motion[2] * self.dt
+        return velocity_world
 
-        # Small bounded corrections toward the path (lateral) and the desired facing.
-        s = nearest_forward(path, position, s, settings.progress_window_m)
+    def _correct_toward_path(self, velocity_world):
+        """Small bounded corrections toward the path (lateral) and the desired facing;
+        returns the path's tangent (2,) at the new progress."""
+        path, settings, dt = self.path, self.settings, self.dt
+        self.s = s = nearest_forward(path, self.position, self.s, settings.progress_window_m)
         tangent = path.tangent_at(s)
-        offset = path.position_at(s) - position
+        offset = path.position_at(s) - self.position
         lateral = offset - np.dot(offset, tangent) * tangent
-        if follow_clock:                     # on a schedule: also along the path, toward where it is now
-            lateral = lateral + np.dot(path.position_at(demand_s()) - position, tangent) * tangent
+        if self.follow_clock:                # on a schedule: also along the path, toward where it is now
+            lateral = lateral + np.dot(path.position_at(self._demand_s()) - self.position, tangent) * tangent
         boost = next((f for lo, hi, f in settings.correction_segments if lo <= s < hi), 1.0)
         pull = lateral * (settings.correction_rate_per_s * boost)
         pull_speed = np.linalg.norm(pull)
         if pull_speed > settings.max_correction_speed_m_s * boost:
             pull *= settings.max_correction_speed_m_s * boost / pull_speed
-        position = position + pull * dt
-        facing.update(position, heading, velocity_world, dt)
-        if not future.arrived or settings.end_facing_rad is not None:
-            want = future.directions[0]
-            error = feat.wrap_angle(np.arctan2(want[1], want[0]) - heading)
+        self.position = self.position + pull * dt
+        self.facing.update(self.position, self.heading, velocity_world, dt)
+        if not self.future.arrived or settings.end_facing_rad is not None:
+            want = self.future.directions[0]
+            error = feat.wrap_angle(np.arctan2(want[1], want[0]) - self.heading)
             turn = np.clip(error * settings.correction_rate_per_s, -settings.max_correction_turn_rad_s,
                            settings.max_correction_turn_rad_s)
-            heading = heading + turn * dt
+            self.heading = self.heading + turn * dt
+        return tangent
 
-        # Next database frame, or a forced search at the end of its clip.
-        next_row = row + 1
-        forced = next_row >= db.clip_end(row)
-        if forced:
-            next_row = row
-        speed_now = path.speed_at(demand_s())
-        turned = np.arccos(np.clip(np.dot(tangent, last_tangent), -1.0, 1.0)) > settings.demand_turn_rad
-        sped = abs(speed_now - last_speed) > settings.demand_speed_ratio * max(last_speed, 0.1)
-        # Stall: no progress along the path for a while although the path asks for motion.
-        asks_motion = not future.arrived and speed_now > settings.stall_min_speed_m_s
-        if not asks_motion or s - progress_mark_s >= settings.stall_progress_m:
-            progress_frame, progress_mark_s = frame, s
-        stalled = frame - progress_frame >= stall_frames
-        if stalled:
-            cycled = np.unique(db.clip_index[np.array(rows[progress_frame:] + [next_row])])
-            banned = tuple((int(db.clip_starts[c]), int(db.clip_starts[c + 1])) for c in cycled)
-            ban_until = frame + ban_frames
-            progress_frame, progress_mark_s = frame, s
-            recoveries += 1
-        timer -= 1
-        if timer <= 0 or forced or turned or sped or stalled:
-            timer = search_frames
-            last_tangent, last_speed = tangent, speed_now
-            future = make_future()
-            query = db.normalise(build_query(db, next_row, future, position, heading))
-            clip_start = int(db.clip_starts[db.clip_index[row]])
-            exclude = ((max(clip_start, next_row - exclude_frames), next_row + exclude_frames + 1),)
-            if frame <= ban_until:
-                exclude = exclude + banned
-            replayed = replayed_ranges(frame) if asks_motion else ()
-            exclude = exclude + replayed
-            extra = row_costs(frame, speed_now)
-            best, best_cost = index.nearest(query, exclude, extra)
-            if best < 0 and len(exclude) > 1:     # the banned clips were all there is
-                best, best_cost = index.nearest(query, exclude[:1], extra)
-            if record:
-                queries.append((np.array(query, dtype=np.float32), exclude))
-            searches += 1
-            current_cost = float(np.sum((norm[next_row] - query) ** 2)) + extra.at(next_row) \
-                if db.candidate[next_row] and not forced and not stalled else np.inf
-            if any(a <= next_row < b for a, b in replayed):
-                current_cost = np.inf             # continuing would play it a third time
-            better = best >= 0 and best_cost < (1.0 - settings.transition_margin) * current_cost
-            if better and np.isfinite(current_cost) and waited < wait_frames and \
-                    gait.desired_gait(speed_now) == gait.WALK == db.gait[next_row] and \
-                    moves_planted_foot(next_row, best):
-                better, timer = False, 1          # wait for the foot to lift (next frame's search)
-                waited += 1
-            elif not (better and np.isfinite(current_cost)):
-                waited = 0
-            if better:
-                waited = 0
-                vel_offset = vel_offset + (root_motion(db, next_row) - root_motion(db, best))
-                next_row = best
-                transitions.append(frame + 1)
-        row = next_row
+    def _next_frame_row(self):
+        """(the next database frame, forced): forced at the end of its clip (the row stays)."""
+        next_row = self.row + 1
+        forced = next_row >= self.db.clip_end(self.row)
+        return (self.row if forced else next_row), forced
 
-        # Arrival: settle at the end of the path, then stop.
-        # A database without stopping motion cannot settle: the timeout ends the bake anyway.
-        if future.arrived:
-            arrival_s += dt
-            near_end = np.linalg.norm(end - position) < settings.arrival_radius_m
-            if s >= path.length - 1e-6 and np.dot(position - end, end_tangent) > settings.arrival_radius_m:
-                end_reason = 'walked_past_end'
-                break                                     # walked past the end: no stop to play
-            facing_done = settings.end_facing_rad is None or \
-                abs(feat.wrap_angle(settings.end_facing_rad - heading)) < END_FACING_TOLERANCE_RAD
-            settled = near_end and facing_done and clock_at_end() and np.linalg.norm(velocity_world) < 0.25
-            still_s = still_s + dt if settled else 0.0
-            if still_s >= settings.settle_s or arrival_s >= settings.arrival_timeout_s:
-                arrived = bool(near_end)
-                end_reason = 'arrived' if arrived else 'arrival_timeout'
-                break
-        if frame % chunk_frames == chunk_frames - 1:
-            yield min(s / path.length, 1.0)
-    else:
-        capped = True
+    def _demand_changed(self, tangent, speed_now):
+        """True when the path turned or changed speed sharply since the last search."""
+        settings = self.settings
+        turned = np.arccos(np.clip(np.dot(tangent, self.last_tangent), -1.0, 1.0)) > settings.demand_turn_rad
+        sped = abs(speed_now - self.last_speed) > settings.demand_speed_ratio * max(self.last_speed, 0.1)
+        return turned or sped
 
-    return Simulation(fps=fps, rows=np.array(rows), root_position=np.array(positions),
-                      root_heading=np.array(headings), path_s=np.array(progress_s),
-                      transitions=transitions, arrived=arrived, capped=capped, search_count=searches,
-                      max_duration_s=float(max_duration_s), end_reason=end_reason,
-                      stall_recoveries=recoveries, queries=queries, futures=futures)
+    def _stalled(self, frame, next_row, asks_motion):
+        """Stall recovery: no progress along the path for stall_window_s although the path
+        asks for motion; then the clips played since the last progress are banned from the
+        searches for stall_ban_s. True on the frame the stall is found."""
+        settings, db = self.settings, self.db
+        if not asks_motion or self.s - self.progress_mark_s >= settings.stall_progress_m:
+            self.progress_frame, self.progress_mark_s = frame, self.s
+        if frame - self.progress_frame < self.stall_frames:
+            return False
+        cycled = np.unique(db.clip_index[np.array(self.rows[self.progress_frame:] + [next_row])])
+        self.banned = tuple((int(db.clip_starts[c]), int(db.clip_starts[c + 1])) for c in cycled)
+        self.ban_until = frame + self.ban_frames
+        self.progress_frame, self.progress_mark_s = frame, self.s
+        self.recoveries += 1
+        return True
+
+    def _search(self, frame, next_row, forced, stalled, tangent, speed_now, asks_motion):
+        """Search for a better frame than `next_row` (the query: its pose, a new future);
+        returns the row to play next (_transition when the best beats continuing by the
+        transition margin)."""
+        db, settings = self.db, self.settings
+        self.timer = self.search_frames
+        self.last_tangent, self.last_speed = tangent, speed_now
+        self.future = self._make_future()
+        query = db.normalise(build_query(db, next_row, self.future, self.position, self.heading))
+        clip_start = int(db.clip_starts[db.clip_index[self.row]])
+        exclude = ((max(clip_start, next_row - self.exclude_frames), next_row + self.exclude_frames + 1),)
+        if frame <= self.ban_until:
+            exclude = exclude + self.banned
+        replayed = self._replayed_ranges(frame) if asks_motion else ()
+        exclude = exclude + replayed
+        extra = self._row_costs(frame, speed_now)
+        best, best_cost = self.index.nearest(query, exclude, extra)
+        if best < 0 and len(exclude) > 1:     # the banned clips were all there is
+            best, best_cost = self.index.nearest(query, exclude[:1], extra)
+        if self.record:
+            self.queries.append((np.array(query, dtype=np.float32), exclude))
+        self.searches += 1
+        current_cost = float(np.sum((self.norm[next_row] - query) ** 2)) + extra.at(next_row) \
+            if db.candidate[next_row] and not forced and not stalled else np.inf
+        if any(a <= next_row < b for a, b in replayed):
+            current_cost = np.inf             # continuing would play it a third time
+        better = best >= 0 and best_cost < (1.0 - settings.transition_margin) * current_cost
+        if better and np.isfinite(current_cost) and self.waited < self.wait_frames and \
+                gait.desired_gait(speed_now) == gait.WALK == db.gait[next_row] and \
+                self._moves_planted_foot(next_row, best):
+            better, self.timer = False, 1     # wait for the foot to lift (next frame's search)
+            self.waited += 1
+        elif not (better and np.isfinite(current_cost)):
+            self.waited = 0
+        if not better:
+            return next_row
+        self.waited = 0
+        return self._transition(frame, next_row, best)
+
+    def _moves_planted_foot(self, current, candidate):
+        """True when jumping from `current` to `candidate` moves a planted foot (db.contacts)
+        by more than plant_shift_m relative to the root."""
+        db = self.db
+        for k, sl in enumerate((feat.LEFT_FOOT_POSITION, feat.RIGHT_FOOT_POSITION)):
+            if db.contacts[current, k] and np.linalg.norm(
+                    db.features[current, sl][:2] - db.features[candidate, sl][:2]) > self.settings.plant_shift_m:
+                return True
+        return False
+
+    def _transition(self, frame, next_row, best):
+        """Jump to row `best`: the root velocity's change is inertialized (vel_offset decays it)."""
+        self.vel_offset = self.vel_offset + (root_motion(self.db, next_row) - root_motion(self.db, best))
+        self.transitions.append(frame + 1)
+        return best
+
+    def _arrival(self, velocity_world):
+        """Arrival: settle at the end of the path, then stop; True when the run ends here
+        (end_reason set). A database without stopping motion cannot settle: the timeout
+        ends the bake anyway."""
+        settings, dt, position = self.settings, self.dt, self.position
+        self.arrival_s += dt
+        near_end = np.linalg.norm(self.end - position) < settings.arrival_radius_m
+        if self.s >= self.path.length - 1e-6 and np.dot(position - self.end, self.end_tangent) > \
+                settings.arrival_radius_m:
+            self.end_reason = 'walked_past_end'
+            return True                       # walked past the end: no stop to play
+        facing_done = settings.end_facing_rad is None or \
+            abs(feat.wrap_angle(settings.end_facing_rad - self.heading)) < END_FACING_TOLERANCE_RAD
+        settled = near_end and facing_done and self._clock_at_end() and np.linalg.norm(velocity_world) < 0.25
+        self.still_s = self.still_s + dt if settled else 0.0
+        if self.still_s >= settings.settle_s or self.arrival_s >= settings.arrival_timeout_s:
+            self.arrived = bool(near_end)
+            self.end_reason = 'arrived' if self.arrived else 'arrival_timeout'
+            return True
+        return False
+
+    # --- results ----------------------------------------------------------------------------
+
+    def fraction_done(self):
+        """Progress along the path, 0..1."""
+        return min(self.s / self.path.length, 1.0)
+
+    def simulation(self):
+        """The Simulation of the frames played so far."""
+        return Simulation(fps=self.fps, rows=np.array(self.rows), root_position=np.array(self.positions),
+                          root_heading=np.array(self.headings), path_s=np.array(self.progress_s),
+                          transitions=self.transitions, arrived=self.arrived, capped=self.capped,
+                          search_count=self.searches, max_duration_s=float(self.max_duration_s),
+                          end_reason=self.end_reason, stall_recoveries=self.recoveries, queries=self.queries,
+                          futures=self.futures)

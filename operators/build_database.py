@@ -7,7 +7,7 @@ import bpy
 
 from .. import preferences, properties
 from ..bridge import armature, mocap, store
-from ..core import database
+from ..core import clip_checks, reference_skeleton
 from ..core.errors import MotionMatchingError
 
 
@@ -37,18 +37,35 @@ def source_armatures(context):
 
 def rooted_note(clips):
     """'; root motion from ...' when the clips' armature root is not their hips
-    (core.database.body_rooted), '; ... retargeted ...' for clips of another library's
-    skeleton (core.database.retargeted), else ''."""
+    (core.clip.body_rooted), '; ... retargeted ...' for clips of another library's
+    skeleton (core.reference_skeleton.retargeted), else ''."""
     note = ""
     rooted = next((c for c in clips if c.source_root), None)
     if rooted is not None:
         note += (f"; root motion from the hips bone '{rooted.skeleton.names[0]}', not the armature's root "
                  f"'{rooted.source_root}'")
-    others = [k for members in database.other_libraries(clips).values() for k in members] if clips else []
+    others = [k for members in reference_skeleton.other_libraries(clips).values() for k in members] if clips else []
     if others:
         note += (f"; {len(others)} clip(s) of another skeleton ('{clips[others[0]].name}'...) retargeted onto "
                  f"the skeleton of '{clips[0].name}'")
     return note
+
+
+def without_short_clips(obs, clips):
+    """(armatures, clips, short clips) with the clips shorter than
+    core.clip_checks.MIN_CLIP_DURATION_S left out, when some are longer (a library as shipped
+    may hold a few short takes: Bandai Namco's); all of them kept when every clip is short,
+    so that the build refuses them, saying why."""
+    short = [c for c in clips if c.duration_s < clip_checks.MIN_CLIP_DURATION_S]
+    if not short or len(short) == len(clips):
+        return obs, clips, []
+    kept = [(ob, c) for ob, c in zip(obs, clips) if c.duration_s >= clip_checks.MIN_CLIP_DURATION_S]
+    return [ob for ob, _ in kept], [c for _, c in kept], short
+
+
+def short_text(short):
+    shown = ", ".join(f"'{c.name}' ({c.duration_s:.2f} s)" for c in short[:4])
+    return shown + (f" and {len(short) - 4} more" if len(short) > 4 else "")
 
 
 class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
@@ -70,6 +87,7 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
         except MotionMatchingError as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
+        obs, clips, short = without_short_clips(obs, clips)
         wm = context.window_manager
         wm.progress_begin(0, 100)
         start = time.perf_counter()
@@ -90,7 +108,11 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
                                     f"{db.nbytes / 2**20:.1f} MiB, built {time.strftime('%H:%M')}")
         if cache_error or cache_warning:
             self.report({'WARNING'}, f"Database built, but {cache_error or cache_warning}")
-        still = database.locomotion_warning(db)
+        if short:
+            self.report({'WARNING'}, f"Database built without {len(short)} clip(s) shorter than "
+                                     f"{clip_checks.MIN_CLIP_DURATION_S:g} s, too short to match: {short_text(short)}; "
+                                     f"lengthen or remove them to silence this")
+        still = clip_checks.locomotion_warning(db)
         if still:
             self.report({'WARNING'}, f"Database built, but {still}")
         self.report({'INFO'}, f"Motion database {'loaded from cache' if cached else 'built'}: {len(obs)} clips, "

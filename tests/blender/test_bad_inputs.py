@@ -224,21 +224,21 @@ def damaged_cache(damage):
     database dropped from memory, so that Build Database reads the file."""
     def setup(t):
         import dataclasses
-        store, database = t.addon.bridge.store, t.addon.core.database
+        store, database_cache = t.addon.bridge.store, t.addon.core.database_cache
         cache_dir = t.addon.preferences.cache_directory()
         db = store.get(t.settings.database_key, cache_dir)
-        path = database.cache_path(cache_dir, db.key)
+        path = database_cache.cache_path(cache_dir, db.key)
         if damage == "nan_rotations":
             rotations = db.rotations.copy()
             rotations[100, 3] = np.nan
-            database.save(dataclasses.replace(db, rotations=rotations), path)
+            database_cache.save(dataclasses.replace(db, rotations=rotations), path)
         elif damage == "role_out_of_range":
-            database.save(dataclasses.replace(db, roles={**db.roles, "left_toe": len(db.bone_names) + 5}), path)
+            database_cache.save(dataclasses.replace(db, roles={**db.roles, "left_toe": len(db.bone_names) + 5}), path)
         else:
-            database.save(db, path)
+            database_cache.save(db, path)
             with np.load(path) as data:
                 arrays = dict(data)
-            arrays["format_version"] = np.array(database.FORMAT_VERSION - 1)
+            arrays["format_version"] = np.array(database_cache.FORMAT_VERSION - 1)
             np.savez(path, **arrays)
         store.clear()
         select()                      # Build Database then reads the database collection
@@ -456,8 +456,12 @@ ROWS = [
                                                "action", None), select(bpy.data.objects["Male2_B9_WalkTurnLeft90"])),
         build, ("has no action",)),
     Row("build_clip_shorter_than_1s", 'empty',
-        lambda t: (import_clips(t.bvh("Short.bvh", t.walk_with(short_clip)), WALK), select()),
+        lambda t: (import_clips(t.bvh("Short.bvh", t.walk_with(short_clip))), select()),
         build, ("clip 'short' lasts 0.63 s", "at least 1 s")),
+    Row("build_library_with_a_clip_shorter_than_1s", 'empty',
+        lambda t: (import_clips(t.bvh("Short.bvh", t.walk_with(short_clip)), WALK), select()),
+        build, ("built without 1 clip(s) shorter than 1 s", "'short' (0.63 s)", "lengthen or remove"),
+        level='WARNING', unchanged=False),
     Row("build_clip_of_the_same_skeleton_with_bones_deleted", 'empty',
         lambda t: (import_clips(WALK, walk_without_hand(t)), select()), build,
         ("has another skeleton than", "missing bones lefthand", "same capture's with bones changed")),

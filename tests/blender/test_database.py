@@ -127,28 +127,28 @@ def test_contact_labels_follow_the_gait(addon, accad):
 
 def test_cache_is_reused_and_rebuilt_when_corrupt(addon, accad, tmp_path):
     _, db = accad
-    database = addon.core.database
+    database_cache = addon.core.database_cache
     path = str(tmp_path / "db.npz")
-    database.save(db, path)
-    loaded = database.load(path, expected_key=db.key)
+    database_cache.save(db, path)
+    loaded = database_cache.load(path, expected_key=db.key)
     assert loaded is not None and loaded.frame_count == db.frame_count
     np.testing.assert_array_equal(loaded.features, db.features)
     assert loaded.roles == db.roles and loaded.clip_names == db.clip_names
-    assert database.load(path, expected_key="another-key") is None
+    assert database_cache.load(path, expected_key="another-key") is None
     raw = open(path, "rb").read()
     open(path, "wb").write(raw[: len(raw) // 2])          # truncated
-    assert database.load(path) is None
+    assert database_cache.load(path) is None
     open(path, "wb").write(b"not a numpy file at all")    # foreign
-    assert database.load(path) is None
+    assert database_cache.load(path) is None
     np.savez(path, features=np.zeros(3))                   # another npz
-    assert database.load(path) is None
+    assert database_cache.load(path) is None
 
 
 def test_build_uses_cache_and_rebuilds_after_a_change(addon, accad):
     obs, db = accad
     settings = bpy.context.scene.motion_matching
     cache_dir = addon.preferences.cache_directory()
-    path = addon.core.database.cache_path(cache_dir, db.key)
+    path = addon.core.database_cache.cache_path(cache_dir, db.key)
     assert os.path.isfile(path)
     addon.bridge.store.clear()
     bpy.ops.motion_matching.build_database()
@@ -156,7 +156,7 @@ def test_build_uses_cache_and_rebuilds_after_a_change(addon, accad):
     open(path, "wb").write(b"corrupt")
     addon.bridge.store.clear()
     bpy.ops.motion_matching.build_database()  # a corrupt cache is rebuilt, not a crash
-    assert addon.core.database.load(path, expected_key=db.key) is not None
+    assert addon.core.database_cache.load(path, expected_key=db.key) is not None
     settings.use_mirror = False
     try:
         bpy.ops.motion_matching.build_database()

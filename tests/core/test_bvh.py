@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from core import bvh, database
+from core import bvh, clip_checks, database
 
 DATA = pathlib.Path(__file__).resolve().parents[2] / "data" / "mocap"
 WALK = DATA / "accad_male2" / "Male2_B9_WalkTurnLeft90.bvh"   # centimetres
@@ -132,9 +132,9 @@ def test_clips_too_long_for_memory_are_refused_before_import(tmp_path):
         f.truncate(bvh.MAX_FILE_BYTES + 1)
     with pytest.raises(bvh.BVHError, match=r"MB, more than a clip that fits"):
         bvh.read_header(str(big))
-    problem = database.clip_size_problem(76_000.0, 22, 30.0, True)
+    problem = clip_checks.clip_size_problem(76_000.0, 22, 30.0, True)
     assert "over the 2 GB limit" in problem and "may last up to" in problem
-    assert database.clip_size_problem(3600.0, 22, 30.0, True) is None      # an hour in one clip builds
+    assert clip_checks.clip_size_problem(3600.0, 22, 30.0, True) is None      # an hour in one clip builds
 
 
 # --- build: the same limits on clips read from armatures (F-curves edited in the scene) ------
@@ -180,8 +180,8 @@ def test_build_memory_per_row_stays_below_the_limit_used(bones):
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak / db.frame_count < database.build_bytes_per_row(bones), peak / db.frame_count
-    assert db.nbytes / db.frame_count < database.stored_bytes_per_row(bones)
+    assert peak / db.frame_count < clip_checks.build_bytes_per_row(bones), peak / db.frame_count
+    assert db.nbytes / db.frame_count < clip_checks.stored_bytes_per_row(bones)
 
 
 def _with_extra_bones(rig, count):

@@ -1,11 +1,11 @@
-"""Cache files are checked on load (core.database.read): a damaged one says why and is not used."""
+"""Cache files are checked on load (core.database_cache.read): a damaged one says why and is not used."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from core import database
+from core import database, database_cache
 from test_matching import walking_clip
 from test_skeleton_fk_features import leg_rig
 
@@ -45,24 +45,24 @@ def with_nan(array, index):
 ])
 def test_a_damaged_cache_is_refused_with_the_reason(db, tmp_path, change, reason):
     path = str(tmp_path / "db.npz")
-    database.save(change(db), path)
-    loaded, problem = database.read(path, expected_key=db.key)
+    database_cache.save(change(db), path)
+    loaded, problem = database_cache.read(path, expected_key=db.key)
     assert loaded is None and reason in problem, problem
-    assert database.load(path) is None
+    assert database_cache.load(path) is None
 
 
 def test_version_key_and_missing_file(db, tmp_path):
     path = str(tmp_path / "db.npz")
-    assert database.read(path) == (None, None)              # no file: nothing to report
-    database.save(db, path)
-    loaded, problem = database.read(path, expected_key=db.key)
+    assert database_cache.read(path) == (None, None)              # no file: nothing to report
+    database_cache.save(db, path)
+    loaded, problem = database_cache.read(path, expected_key=db.key)
     assert problem is None and loaded.frame_count == db.frame_count
-    assert "not jjjjjjjj" in database.read(path, expected_key="j" * 32)[1]
+    assert "not jjjjjjjj" in database_cache.read(path, expected_key="j" * 32)[1]
     with np.load(path) as data:
         arrays = dict(data)
-    arrays["format_version"] = np.array(database.FORMAT_VERSION - 1)
+    arrays["format_version"] = np.array(database_cache.FORMAT_VERSION - 1)
     np.savez(path, **arrays)
-    assert f"format version {database.FORMAT_VERSION - 1}" in database.read(path)[1]
+    assert f"format version {database_cache.FORMAT_VERSION - 1}" in database_cache.read(path)[1]
     with open(path, "wb") as f:
         f.write(b"not a cache")
-    assert "unreadable" in database.read(path)[1]
+    assert "unreadable" in database_cache.read(path)[1]

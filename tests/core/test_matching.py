@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from core import database, fk, footlock, matching, metrics, output, path, quat, sampling, search
+from core.clip import ClipData
 from test_skeleton_fk_features import leg_rig
 
 FPS = 30.0
@@ -30,7 +31,7 @@ def walking_clip(rig, name, speed_m_s, turn_rad_s, seconds=4.0):
             grot[:, b] = quat.mul(bend, grot[:, b])
     root_head = np.concatenate([ground, np.full((frames, 1), 1.0)], axis=1)
     rotations, location = fk.inverse(rig, grot, root_head)
-    return database.ClipData(name=name, fps=FPS, skeleton=rig, rotations=rotations, root_location=location)
+    return ClipData(name=name, fps=FPS, skeleton=rig, rotations=rotations, root_location=location)
 
 
 @pytest.fixture(scope="module")

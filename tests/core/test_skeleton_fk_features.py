@@ -2,6 +2,9 @@ import numpy as np
 import pytest
 
 from core import database, features, fk, quat, skeleton
+from core.clip import ClipData, body_rooted
+from core.clip_checks import locomotion_warning
+from core.mirror import mirror_plane, mirror_pose
 
 
 def leg_rig():
@@ -59,8 +62,8 @@ def test_mirroring_twice_is_the_identity_and_mirrors_positions():
     roles = skeleton.find_roles(rig.names)
     local_rest = fk.rest_locals(rig)
     rot, loc = random_pose(rig, seed=3)
-    rot_m, loc_m = database.mirror_pose(rig, roles, rot, loc, local_rest)
-    rot_mm, loc_mm = database.mirror_pose(rig, roles, rot_m, loc_m, local_rest)
+    rot_m, loc_m = mirror_pose(rig, roles, rot, loc, local_rest)
+    rot_mm, loc_mm = mirror_pose(rig, roles, rot_m, loc_m, local_rest)
     g, p = fk.forward(rig, rot, loc)
     g2, p2 = fk.forward(rig, rot_mm, loc_mm)
     np.testing.assert_allclose(p2, p, atol=1e-9)
@@ -138,7 +141,7 @@ def rooted_clip(clip, root_motion=None):
     locations = np.zeros((frames, rig.bone_count, 3))
     locations[:, 1] = clip.root_location - root      # the root's rest is the identity: a shift in armature space
     locations[:, 0] = root
-    return database.ClipData(clip.name, clip.fps, rig, rotations, root, locations=locations)
+    return ClipData(clip.name, clip.fps, rig, rotations, root, locations=locations)
 
 
 @pytest.mark.parametrize("root_moves", [False, True])
@@ -154,14 +157,14 @@ def test_a_root_that_is_not_the_body_builds_the_hips_motion(root_moves):
     _, whole = fk.forward(clip.skeleton, clip.rotations, clip.root_location, locations=clip.locations)
     _, mine = fk.forward(rig, plain.rotations, plain.root_location)
     np.testing.assert_allclose(whole[:, 1:], mine, atol=1e-9)
-    body = database.body_rooted(clip)
+    body = body_rooted(clip)
     assert body.skeleton.names == rig.names and body.source_root == "joint_Root" and body.locations is None
     np.testing.assert_allclose(fk.forward(body.skeleton, body.rotations, body.root_location)[1], mine, atol=1e-9)
     a, b = database.build([plain]), database.build([clip])
     assert b.bone_names == a.bone_names and b.roles == a.roles
     for name in ("features", "root_position", "root_velocity", "bone0_position", "contacts", "toe_height"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-6, err_msg=name)
-    assert database.body_rooted(plain) is plain          # hips already the root: unchanged
+    assert body_rooted(plain) is plain          # hips already the root: unchanged
 
 
 def test_walks_without_root_motion_are_refused_saying_what_to_set():
@@ -180,8 +183,8 @@ def test_walks_without_root_motion_are_refused_saying_what_to_set():
         database.build([in_place])
     # One still walk among travelling ones: built, with a warning naming it.
     db = database.build([walk, in_place])
-    assert "'Walk_InPlace' (0.00 m/s)" in database.locomotion_warning(db)
-    assert database.locomotion_warning(database.build([walk])) is None
+    assert "'Walk_InPlace' (0.00 m/s)" in locomotion_warning(db)
+    assert locomotion_warning(database.build([walk])) is None
     # Standing clips are not walks: no refusal.
     database.build([walking_clip(rig, "Idle", 0.0, 0.0)])
 
@@ -215,9 +218,9 @@ def test_a_rest_pose_without_the_legs_side_by_side_mirrors_in_the_pose():
     local_rest = fk.rest_locals(rig)
     rot, loc = random_pose(rig, seed=5)
     _, p = fk.forward(rig, rot, loc)
-    reflect, centre = database.mirror_plane(rig, roles, p)
+    reflect, centre = mirror_plane(rig, roles, p)
     assert reflect[2, 2] == pytest.approx(1.0) and np.linalg.det(reflect) == pytest.approx(-1.0)
-    rot_m, loc_m = database.mirror_pose(rig, roles, rot, loc, local_rest)
+    rot_m, loc_m = mirror_pose(rig, roles, rot, loc, local_rest)
     _, pm = fk.forward(rig, rot_m, loc_m)
     partner = skeleton.mirror_indices(rig.names)
     np.testing.assert_allclose(pm, (p[:, partner] - centre) @ reflect.T + centre, atol=1e-9)
@@ -248,7 +251,7 @@ def test_a_library_of_another_skeleton_is_retargeted_onto_the_databases():
     rest = rig.rest.copy()
     rest[:, :3, 3] *= 0.9
     small = skeleton.Skeleton([names[n] for n in rig.names], rig.parents, rest, rig.lengths * 0.9)
-    other = rooted_clip(database.ClipData("walk_b", walk.fps, small, walk.rotations, walk.root_location * 0.9))
+    other = rooted_clip(ClipData("walk_b", walk.fps, small, walk.rotations, walk.root_location * 0.9))
     db = database.build([walk, other])
     assert db.bone_names == rig.names and db.clip_names == ["Walk_A", "Walk_A (mirror)", "walk_b", "walk_b (mirror)"]
     a, b = slice(db.clip_starts[0], db.clip_starts[1]), slice(db.clip_starts[2], db.clip_starts[3])
@@ -256,6 +259,6 @@ def test_a_library_of_another_skeleton_is_retargeted_onto_the_databases():
         np.testing.assert_allclose(getattr(db, name)[b], getattr(db, name)[a], atol=1e-6, err_msg=name)
     # The same skeleton with a bone deleted is the same capture edited, not another library: refused.
     cut = skeleton.Skeleton(rig.names[:-1], rig.parents[:-1], rig.rest[:-1], rig.lengths[:-1])
-    edited = database.ClipData("Walk_C", walk.fps, cut, walk.rotations[:, :-1], walk.root_location)
+    edited = ClipData("Walk_C", walk.fps, cut, walk.rotations[:, :-1], walk.root_location)
     with pytest.raises(database.DatabaseError, match=r"another skeleton than 'Walk_A' \(missing bones RightToeBase\)"):
         database.build([walk, edited])
