@@ -31,8 +31,9 @@ BENCH_DIR = pathlib.Path(__file__).resolve().parent
 import numpy as np  # noqa: E402
 
 import bench_search  # noqa: E402
+import search_variants  # noqa: E402
 
-SEARCH_METHODS = ("brute", "boxes", "boxes_time", "kdtree", "auto")   # boxes_time: bench_search.make_index
+SEARCH_METHODS = search_variants.METHODS
 
 
 def _settings_args(addon, settings):
@@ -96,12 +97,12 @@ def _rows(search, features, mask, queries, exclude, label, methods, repeats):
     indices, build_s = {}, {}
     for m in methods:
         t0 = time.perf_counter()
-        indices[m] = bench_search.make_index(search, features, mask, m)
+        indices[m] = search_variants.make_index(search, features, mask, m)
         build_s[m] = time.perf_counter() - t0
     timings, results = bench_search.time_queries(indices, queries, exclude, repeats)
     rows = []
     for m in methods:
-        used = bench_search.used_method(indices[m], m)
+        used = search_variants.used_method(indices[m], m)
         exact = all(a[0] == b[0] for a, b in zip(results[m], results["brute"]))
         rows.append(dict(frames=len(features), candidates=int(mask.sum()), queries=label, count=len(queries),
                          method=m if m == used else f"{m}({used})", used=used, us_per_query=timings[m] * 1e6,

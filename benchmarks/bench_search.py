@@ -25,6 +25,7 @@ import numpy as np
 from devkit.search_features import (EXCLUDE_HALF_WIDTH_FRAMES, FEATURE_GROUPS, FPS,  # noqa: F401
                                     TRAJECTORY_FRAMES, controller_queries, exhaustive,
                                     motion_like_features, normalise_groups)
+from search_variants import METHODS, make_index, used_method
 
 
 def time_queries(indices, queries, exclude, repeats=5):
@@ -40,27 +41,10 @@ def time_queries(indices, queries, exclude, repeats=5):
     return best, results
 
 
-def make_index(search, features, mask, method):
-    """SearchIndex of `method`; 'boxes_time' is the boxes over runs of consecutive frames
-    (Holden's layout, box_order='time') for comparison with the k-d boxes."""
-    if method == "boxes_time":
-        return search.SearchIndex(features, mask, method="boxes", box_order="time")
-    return search.SearchIndex(features, mask, method=method)
-
-
-def used_method(index, method):
-    return "boxes_time" if method == "boxes_time" else index.method
-
-
 def run(search, sizes, n_queries, methods, kinds):
     """One result row per (size, query kind, method); 'brute' must be among the methods.
     search: the add-on's core.search module (addon.core.search)."""
     rows = []
-    if "kdtree" in methods:
-        try:
-            import scipy.spatial  # noqa: F401  (import time is not build time)
-        except ImportError:
-            pass
     for n in sizes:
         features, mask, _ = motion_like_features(n)
         indices, build_s = {}, {}
@@ -88,7 +72,7 @@ def main(argv=None):
     parser.add_argument("--json", help="write the results to this file")
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000])
     parser.add_argument("--queries", type=int, default=1000)
-    parser.add_argument("--methods", nargs="+", default=["brute", "boxes", "boxes_time", "kdtree", "auto"])
+    parser.add_argument("--methods", nargs="+", default=list(METHODS))
     parser.add_argument("--kinds", nargs="+", default=["blend", "noisy"])
     args = parser.parse_args(argv)
     methods = ["brute"] + [m for m in args.methods if m != "brute"]

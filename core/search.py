@@ -14,7 +14,7 @@ Exact methods, which return the same frame for every query:
   the candidate rows are laid out in cells of a k-d partition of the features (``kd_order``:
   median splits along the widest principal axis), small boxes of 16 rows grouped into large
   boxes of 256, each box bounded along the principal axes. Holden cuts consecutive frames
-  instead (``box_order='time'``, kept for comparison); on a database of many similar takes
+  instead (benchmarks/search_variants.py's ``time_order``, for comparison); on a database of many similar takes
   (a capture's repeats, the tiled benchmark database) time boxes overlap each other and
   prune little, the k-d cells hold the similar poses of every take together. The lower
   bounds of all large boxes are computed at once (vectorised) and sorted; the small boxes
@@ -26,9 +26,10 @@ Exact methods, which return the same frame for every query:
   their fixed cost, not the rows scanned, dominates. Large boxes leave out the dims in which they span
   more than LOOSE_EXTENT_STDS standard deviations: those add almost nothing to the bound,
   and a bound over fewer dims is still a lower bound.
-- ``'kdtree'``: scipy.spatial.cKDTree, the k nearest grown until a valid one is certain.
-  Kept for comparison: on 27-D motion features with the current neighbourhood excluded it
-  is about as fast as the boxes (benchmarks/bench_search.py), so 'auto' does not pick it.
+
+A k-d tree (scipy's cKDTree) is about as fast as the boxes on 27-D motion features with the
+current neighbourhood excluded; benchmarks/search_variants.py keeps it for comparison
+(benchmarks/bench_search.py).
 
 ``'auto'`` scans by brute force up to ``AUTO_BRUTE_MAX_ROWS`` candidate rows and uses the
 boxes above. The brute scan ranks rows with one BLAS matrix-vector product and re-costs
@@ -54,7 +55,6 @@ box position, restored after the search): one query at a time per index.
 """
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 try:    # np.einsum is this C function behind a Python wrapper (a microsecond a call, a few per search)
     from numpy._core.multiarray import c_einsum as _einsum
@@ -67,8 +67,7 @@ SEED_LARGE_BOXES = 16       # large boxes with the lowest bounds, searched first
 FIRST_SCAN_BOXES = 16       # small boxes scanned for that first best; later batches grow 2x, 8x, ...
 LOOSE_EXTENT_STDS = 2.0     # large-box bounds skip dims whose boxes span more (they prune nothing)
 AUTO_BRUTE_MAX_ROWS = 16_000  # 'auto': brute up to this many candidate rows, boxes above (module docstring)
-METHODS = ("auto", "brute", "boxes", "kdtree")
-BOX_ORDERS = ("kd", "time")
+METHODS = ("auto", "brute", "boxes")
 
 # A lower bound only prunes when it exceeds the best cost times this: float32 rounding of the
 # bound (relative, ~1e-6 over 27 terms) can never prune the box of the true nearest row.
@@ -131,6 +130,17 @@ def _merged(bound, ids, more_bound, more_ids):
     bound = np.concatenate([bound, more_bound])
     order = bound.argsort()
     return bound[order], np.concatenate([ids, more_ids])[order]
+
+
+def compact_ranges(frames, exclude):
+    """Half-open frame ranges `exclude` ((start, stop), ...) -> the non-empty ranges
+    [(lo, hi), ...] of compact rows, compact row i being frame frames[i] (frames (M,) ascending)."""
+    out = []
+    for start, stop in exclude:
+        lo, hi = np.searchsorted(frames, (start, stop))
+        if hi > lo:
+            out.append((int(lo), int(hi)))
+    return out
 
 
 def kd_order(points, small, large):
@@ -230,17 +240,16 @@ class SearchIndex:
 
     features: (N, D) float32, normalised and weighted.
     candidate_mask: (N,) bool, or None for all rows; False rows are never returned.
-    method: 'auto', 'brute', 'boxes' or 'kdtree'; ``self.method`` is the one used.
+    method: 'auto', 'brute' or 'boxes'; ``self.method`` is the one used.
     small_box_frames, large_box_frames: box sizes in rows (large a multiple of small).
-    box_order: 'kd' (rows in cells of a k-d partition) or 'time' (consecutive frames).
+    box_order: the boxes' order of the candidate rows, (points (M, D), small, large) ->
+        (M,) row indices (kd_order: cells of a k-d partition).
     """
 
     def __init__(self, features, candidate_mask=None, method="auto",
-                 small_box_frames=SMALL_BOX_FRAMES, large_box_frames=LARGE_BOX_FRAMES, box_order="kd"):
+                 small_box_frames=SMALL_BOX_FRAMES, large_box_frames=LARGE_BOX_FRAMES, box_order=kd_order):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, not {method!r}")
-        if box_order not in BOX_ORDERS:
-            raise ValueError(f"box_order must be one of {BOX_ORDERS}, not {box_order!r}")
         self.box_order = box_order
         if large_box_frames % small_box_frames:
             raise ValueError("large_box_frames must be a multiple of small_box_frames")
@@ -263,8 +272,6 @@ class SearchIndex:
         self._sparse_buffer = None
         if method == "auto":
             method = "brute" if len(self.frames) <= AUTO_BRUTE_MAX_ROWS else "boxes"
-        if method == "kdtree":
-            self._tree = cKDTree(self.rows.astype(np.float64)) if len(self.rows) else None
         self.method = method
         if method == "boxes":
             self._build_boxes(small_box_frames, large_box_frames)
@@ -285,8 +292,8 @@ class SearchIndex:
         # includes that cost, without one more operation per search.
         self._basis_ext = np.concatenate([self._basis, np.zeros((d, 1))], axis=1)   # (D, D + 1)
         # Box position i holds compact row self._order[i]: the cells of a k-d partition
-        # ('kd'), or consecutive frames ('time', Holden's layout).
-        self._order = kd_order(pca, small_frames, large_frames) if self.box_order == "kd" else np.arange(m)
+        # (kd_order), or another order (box_order).
+        self._order = self.box_order(pca, small_frames, large_frames)
         self._position = np.empty(m, np.int64)
         self._position[self._order] = np.arange(m)
         self._order_padded = np.concatenate([self._order, np.full(padded - m, np.iinfo(np.int64).max)])
@@ -355,8 +362,7 @@ class SearchIndex:
         exclude: half-open frame ranges ((start, stop), ...) never returned.
         row_cost: optional non-negative cost per frame added to its matching cost (the
         matcher's gait and repetition costs): a RowCost of this index (row_cost(), plus()),
-        or an (N,) array (prepared on the fly: O(N)). The 'kdtree' method scans by brute
-        force when given one.
+        or an (N,) array (prepared on the fly: O(N)).
         """
         query = np.asarray(query, dtype=np.float32).reshape(self.num_features)
         if len(self.frames) == 0:
@@ -367,10 +373,8 @@ class SearchIndex:
             raise ValueError("row_cost was prepared for another SearchIndex")
         if self.method == "boxes":
             row, cost = self._nearest_boxes(query, exclude, row_cost)
-        elif self.method == "brute" or row_cost is not None:
-            row, cost = self._nearest_brute(query, self._compact_ranges(exclude), row_cost)
         else:
-            row, cost = self._nearest_kdtree(query, self._compact_ranges(exclude))
+            row, cost = self._nearest_brute(query, self._compact_ranges(exclude), row_cost)
         if row < 0 or not np.isfinite(cost):
             return -1, float("inf")
         return int(self.frames[row]), float(cost)
@@ -387,13 +391,7 @@ class SearchIndex:
         return rows[ok], row_cost.sparse_cost
 
     def _compact_ranges(self, exclude):
-        """Frame ranges -> non-empty ranges of compact rows [(lo, hi), ...]."""
-        out = []
-        for start, stop in exclude:
-            lo, hi = np.searchsorted(self.frames, (start, stop))
-            if hi > lo:
-                out.append((int(lo), int(hi)))
-        return out
+        return compact_ranges(self.frames, exclude)
 
     def _nearest_brute(self, query, ranges, row_cost=None):
         # |x - q|^2 = |x|^2 - 2 x.q + |q|^2: one matrix-vector product (BLAS) ranks every row
@@ -538,27 +536,3 @@ class SearchIndex:
             if c < best_cost or row < best_row:
                 return c, row
         return best_cost, best_row
-
-    # -- kd-tree -------------------------------------------------------------------------
-
-    def _nearest_kdtree(self, query, ranges, k=16):
-        m = len(self.rows)
-        q64 = query.astype(np.float64)
-        while True:
-            k = min(k, m)
-            dist, rows = self._tree.query(q64, k=k)
-            rows, dist = np.atleast_1d(rows), np.atleast_1d(dist)
-            ok = np.ones(len(rows), bool)
-            for lo, hi in ranges:
-                ok &= (rows < lo) | (rows >= hi)
-            if ok.any():
-                cost = squared_distance(self.rows[rows[ok]], query)
-                c = cost.min()
-                row = int(rows[ok][cost == c].min())
-                # Exact once every unseen row is clearly farther (tree distances are float64,
-                # our costs float32).
-                if k == m or dist[-1] ** 2 > c * (1.0 + 1e-4) + 1e-12:
-                    return row, c
-            elif k == m:
-                return -1, np.inf
-            k *= 4

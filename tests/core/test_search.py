@@ -47,7 +47,7 @@ def assert_agree(a, b, features, mask, queries, exclude):
         assert allowed
 
 
-@pytest.mark.parametrize("method", ["brute", "boxes", "kdtree", "auto"])
+@pytest.mark.parametrize("method", ["brute", "boxes", "auto"])
 def test_query_equal_to_a_row_returns_that_row(db20k, method):
     features, mask = db20k
     index = search.SearchIndex(features, mask, method=method)
@@ -69,7 +69,13 @@ def test_brute_agrees_with_plain_numpy(db20k):
         assert i == j or abs(np.sum((features[i] - q) ** 2) - d) <= 1e-4 * max(d, 1.0)
 
 
-@pytest.mark.parametrize("n_frames, box_order", [(20_000, "kd"), (100_000, "kd"), (20_000, "time")])
+def consecutive_frames(points, small, large):
+    """Box order of Holden's layout: runs of consecutive frames."""
+    return np.arange(len(points))
+
+
+@pytest.mark.parametrize("n_frames, box_order", [(20_000, search.kd_order), (100_000, search.kd_order),
+                                                 (20_000, consecutive_frames)])
 def test_boxes_and_brute_agree_on_motion_like_data(n_frames, box_order):
     features, mask, _ = motion_like_features(n_frames, seed=n_frames)
     rng = np.random.default_rng(n_frames + 1)
@@ -86,17 +92,6 @@ def test_boxes_and_brute_agree_on_motion_like_data(n_frames, box_order):
     assert_agree(brute, boxes, features, mask, queries, exclude)
 
 
-def test_kdtree_agrees_with_brute(db20k):
-    features, mask = db20k
-    brute = search.SearchIndex(features, mask, method="brute")
-    tree = search.SearchIndex(features, mask, method="kdtree")
-    assert tree.method == "kdtree"
-    rng = np.random.default_rng(9)
-    queries, _ = controller_queries(features, mask, 300, "blend", seed=10)
-    exclude = random_exclusions(len(features), rng.integers(0, len(features), 300), rng)
-    assert_agree(brute, tree, features, mask, queries, exclude)
-
-
 def test_auto_picks_brute_for_small_and_boxes_for_large_databases(db20k):
     features, mask = db20k
     assert search.SearchIndex(features[:1000], mask[:1000]).method == "brute"
@@ -105,7 +100,7 @@ def test_auto_picks_brute_for_small_and_boxes_for_large_databases(db20k):
     assert search.SearchIndex(features, mask).method == "boxes"      # 20,000 frames
 
 
-@pytest.mark.parametrize("method", ["brute", "boxes", "kdtree"])
+@pytest.mark.parametrize("method", ["brute", "boxes"])
 def test_exclusions_and_mask_are_honoured(db20k, method):
     features, mask = db20k
     index = search.SearchIndex(features, mask, method=method)
@@ -123,7 +118,7 @@ def test_exclusions_and_mask_are_honoured(db20k, method):
         assert (frame, pytest.approx(cost, rel=1e-5, abs=1e-6)) == reference(features, mask, q, e)
 
 
-@pytest.mark.parametrize("method", ["brute", "boxes", "kdtree"])
+@pytest.mark.parametrize("method", ["brute", "boxes"])
 def test_ties_go_to_the_lowest_frame(method):
     features, _, _ = motion_like_features(6_000, seed=12)
     features[3000:4000] = features[1000:2000]    # a duplicated take
@@ -135,7 +130,7 @@ def test_ties_go_to_the_lowest_frame(method):
         assert index.nearest(features[i], ((i - 10, i + 10),))[0] == i + 2000
 
 
-@pytest.mark.parametrize("method", ["brute", "boxes", "kdtree"])
+@pytest.mark.parametrize("method", ["brute", "boxes"])
 def test_nothing_available_returns_minus_one(method, db20k):
     features, mask = db20k
     q = features[10]
@@ -207,8 +202,8 @@ def test_row_costs_give_the_exhaustive_best_for_every_method(n_frames):
     rng = np.random.default_rng(n_frames + 3)
     mask &= rng.random(n_frames) > 0.05
     gait_cost = gait_like_cost(starts, n_frames, rng)
-    indices = [search.SearchIndex(features, mask, method=m) for m in ("brute", "boxes", "kdtree")]
-    assert [i.method for i in indices] == ["brute", "boxes", "kdtree"]
+    indices = [search.SearchIndex(features, mask, method=m) for m in ("brute", "boxes")]
+    assert [i.method for i in indices] == ["brute", "boxes"]
     prepared = [i.row_cost(gait_cost) for i in indices]
     blend, src_b = controller_queries(features, mask, 200, "blend", seed=n_frames + 4)
     noisy, src_n = controller_queries(features, mask, 100, "noisy", seed=n_frames + 5)
