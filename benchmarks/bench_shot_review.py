@@ -1,4 +1,4 @@
-"""Shot review for `make bench` (issue 17): the five figures of benchmarks/shot_review.py for
+"""Shot review for `make bench` (issue 17): the five figures of devkit/shot_review.py for
 every path of path_suite.SHOT_REVIEW (the suite and the harder paths), each beside the
 source mocap's; a figure (knee angle around heel strikes and toe heights during a stop, with
 the foot lock as it was before issue 17 and as it is); a contact sheet of a walking corner.

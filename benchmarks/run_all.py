@@ -12,7 +12,7 @@ leave-one-clip-out pace evaluation, fewer search queries (a smoke test, ~1 minut
 Every bake goes through the add-on's one request/result pair (bridge.request.BakeRequest,
 bridge.bake.BakeResult): timings are the results' timings_s, the queries and future
 trajectories the figures and the search benchmark use are recorded by the matcher
-(BakeRequest.record). The goals in the report are written from benchmarks/goals.py, the
+(BakeRequest.record). The goals in the report are written from devkit/goals.py, the
 limits tests/blender/test_bake.py holds the bake to.
 """
 
@@ -381,7 +381,7 @@ def write_report(report, output, figure_links):
               f"the source clips ({suite['source_sliding']['clip_mean_m_s']:.3f} m/s; frame-weighted "
               f"{suite['source_sliding']['frame_weighted_m_s']:.3f}, per clip "
               f"{suite['source_sliding']['clip_min_m_s']:.3f}-{suite['source_sliding']['clip_max_m_s']:.3f}). "
-              f"'Misses' lists the goals (benchmarks/goals.py) a path does not meet (incl. "
+              f"'Misses' lists the goals (devkit/goals.py) a path does not meet (incl. "
               f"{goals.goal_text('ms_per_frame')}).", ""]
     if not suite["pace_available"]:
         lines += [f"PACE: pace network not available ({suite['pace_message']}); TANGENT only.", ""]
