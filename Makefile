@@ -15,7 +15,7 @@ VALID_TAGS = --valid-tags=$(BLENDER_SCRIPTS)/modules/_bpy_internal/extensions/ta
 # System libraries the bpy wheel links against (BLENDER_NOTES 4.3).
 SYSTEM_LIBS := libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libsm6 libice6 libgl1 libxext6
 
-.PHONY: venv test demo package validate wheels bench clean system-libs test-versions venv-bpy52 venv-bpy45
+.PHONY: venv test test-core demo package validate wheels bench clean system-libs test-versions venv-bpy52 venv-bpy45
 
 # The repo root on each venv's path (a .pth file in its site-packages, written every time,
 # so that venvs made before it get it too): scripts run as `.venv/bin/python tools/batch_bake.py`
@@ -42,8 +42,15 @@ system-libs:
 	  $$SUDO apt-get update -q && $$SUDO apt-get install -y -q $(SYSTEM_LIBS); \
 	  $(PY) -c "import bpy"; }
 
+# Two workers (pytest-xdist), each test file on one of them (--dist loadfile: a file's
+# module fixtures, such as its built database, are made once, on its worker).
+TEST_WORKERS ?= 2
 test: venv
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
+
+# The numpy core alone (no Blender): tens of seconds.
+test-core: venv
+	$(PY) -m pytest -q tests/core
 
 # The other supported Blenders, each in its own venv (requirements-bpy52.txt, -bpy45.txt):
 # Blender 5.2 LTS (bpy 5.2.3, Python 3.13, numpy 2.x, no torch: the suite then checks the
