@@ -56,7 +56,7 @@ def source_sliding(addon, db, target):
     """The toe-tip sliding measure on the source clips themselves (no mirrors): per clip,
     then the mean over clips (as tests/blender/test_bake.py), and over all frames pooled."""
     core = addon.core
-    skeleton = addon.bridge.bake.target_skeleton(target, db)
+    skeleton = addon.bridge.target.target_skeleton(target, db)
     values, weights = [], []
     for c in np.flatnonzero(~db.clip_mirrored):
         rows = np.arange(db.clip_starts[c], db.clip_starts[c + 1])

@@ -79,12 +79,8 @@ def make_rigs(harness):
 
 def start_of(addon, db, ob):
     import bpy
-    rt, bake = addon.bridge.retarget, addon.bridge.bake
     scene = bpy.context.scene
-    roles = bake.database_roles(db) if rt.uses_capture_skeleton(ob, db) else rt.start_roles(
-        rt.retargeter(ob, db, scene))
-    position, heading, _ = bake.start_state(ob, scene, scene.motion_matching.frame_start, roles)
-    return position, heading
+    return addon.bridge.target.character_start(ob, db, scene, scene.motion_matching.frame_start)
 
 
 def bake_rig(addon, harness, db, kind, ob, repeats=3, points=None, times=None):

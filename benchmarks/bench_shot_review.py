@@ -55,7 +55,7 @@ def operator_bake(addon, harness, db, target, name):
 def run(addon, harness, db, target, output, render_preview=None, log=print):
     """{'source': ..., 'rows': [...], 'figure': file name, 'sheet': ...} of this run."""
     fps = db.fps
-    skeleton = addon.bridge.bake.target_skeleton(target, db)
+    skeleton = addon.bridge.target.target_skeleton(target, db)
     source = shot_review.review_source(db, skeleton, addon.core.output)
     out = dict(source=source, rows=[])
     keep = {}

@@ -34,14 +34,16 @@ def signature(scene):
     or target): the path's points and transform (preview.path_signature), then every field
     of the scene's BakeRequest but NOT_SCENE_INPUTS, as (name, value) pairs (objects by
     name). The marks' moving facing targets are read where they are now (a depsgraph
-    handler must not change the frame)."""
+    handler must not change the frame), and the target's world matrix as the handler sees
+    it (evaluating the depsgraph from it would run the handler again)."""
     s = scene.motion_matching
     if not s.live or s.path is None or s.target is None:
         return None
     try:
         path_key = preview.path_signature(s.path, s)
         fps = scene.render.fps / scene.render.fps_base
-        bake_request = request.from_scene(scene, marks=request.marks_of(s.path, s.frame_start, fps))
+        bake_request = request.from_scene(scene, marks=request.marks_of(s.path, s.frame_start, fps),
+                                          target_world=np.array(s.target.matrix_world))
     except (AttributeError, ReferenceError, RuntimeError, TypeError):
         return None
     return (path_key, *((f.name, _value_key(getattr(bake_request, f.name))) for f in fields(bake_request)

@@ -13,6 +13,7 @@ import numpy as np
 from ..core.errors import MotionMatchingError
 from ..core.skeleton import find_roles
 from . import armature, bake, pace, request, store
+from .target import start_state
 
 _path_cache = {"key": None, "path": None, "error": None}
 _start_cache = {"key": None, "value": None}
@@ -124,7 +125,7 @@ def cached_path(scene):
 
 def character_start(scene):
     """((3,) hips ground position at z = 0, heading in radians) of the target at the bake's
-    frame start, or None when there is no usable target (see bridge.bake.start_state)."""
+    frame start, or None when there is no usable target (see bridge.target.start_state)."""
     settings = scene.motion_matching
     ob = settings.target
     if ob is None or ob.type != 'ARMATURE':
@@ -147,7 +148,7 @@ def _character_start(ob, scene, frame, overrides):
     except MotionMatchingError:                  # not a rig the bake can use: no marker
         return None
     names = {role: skeleton.names[i] for role, i in roles.items()}
-    root_xy, heading, _ = bake.start_state(ob, scene, frame, names, in_draw=True)
+    root_xy, heading, _ = start_state(ob, scene, frame, names, in_draw=True)
     return np.array([root_xy[0], root_xy[1], 0.0]), heading
 
 

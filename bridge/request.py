@@ -17,6 +17,7 @@ from ..core import defaults
 from ..core.marks import GAITS, Mark
 from ..core.matching import MatchSettings
 from . import retarget
+from .frame import frame_set
 
 FACING_MODES = ('PACE', 'TANGENT')
 SPEED_MODES = ('DRAWN', 'CONSTANT')
@@ -28,6 +29,8 @@ class BakeRequest:
 
     scene: the scene the bake runs in (its frames pose the target's start).
     target, path_object: the armature to key and the Grease Pencil or curve object.
+    target_world: (4, 4) the target's world matrix as evaluated when the request was read
+        (world_matrix), None without a target.
     database_key: the cache key of the built database (scene.motion_matching.database_key).
     frame_start: first keyed frame; scene_fps: the frame rate keys are written at.
     facing: 'PACE' (pace network) or 'TANGENT' (path tangent).
@@ -68,6 +71,7 @@ class BakeRequest:
     marks: tuple = ()
     write_action: bool = True
     record: bool = False
+    target_world: Optional[np.ndarray] = field(default=None, compare=False)
 
     def but(self, **changes):
         """A copy with some fields changed (the request itself is frozen)."""
@@ -87,7 +91,8 @@ class BakeResult:
     keyed: the core.output.BakedMotion the action holds: at the scene's frame rate, posed on
         the target in world space as Blender shows it (the figures are measured on it).
     hips_trajectory: (T, 3) world hips positions at the database rate.
-    timings_s: seconds per stage: prepare, simulate, pose, foot_locking, figures, write, total.
+    timings_s: seconds per stage: prepare, simulate, pose, then foot_locking (a rig keyed
+        directly) or retarget (transfer and feet of a retargeted one), figures, write, total.
     warnings: messages the user should see (cache, network fallback, cap, ...).
     network_source: 'trained' or 'shipped' for PACE bakes, else None.
     """
@@ -101,6 +106,71 @@ class BakeResult:
     keyed: object = None
     warnings: tuple = ()
     network_source: Optional[str] = None
+
+    @staticmethod
+    def end_reason_text(end_reason):
+        """Why a bake that did not arrive stopped (figures['end_reason']), as the Results show it."""
+        return END_REASONS.get(end_reason, END_REASON_OTHER)[0]
+
+    def with_unfinished_warning(self, max_duration_s, cap_set):
+        """This result, with a warning when it did not reach the path's end (its end distance
+        and why; max_duration_s: the cap it ran under, cap_set: Max Length set by hand)."""
+        if self.figures["arrived"]:
+            return self
+        end_reason = self.figures["end_reason"]
+        reason = END_REASONS.get(end_reason, END_REASON_OTHER)[1].format(
+            cap=max_duration_s, how="Max Length " if cap_set else "automatic ")
+        fix = (" (raise Max Length, or set it to 0 for automatic)" if cap_set else " (set a longer Max Length)") \
+            if end_reason == 'cap' else ""
+        warning = (f"The bake did not reach the path's end: {reason}{fix}, "
+                   f"{self.figures['end_distance_m']:.2f} m from it")
+        return replace(self, warnings=(*self.warnings, warning))
+
+    @staticmethod
+    def figure_rows(figures, fps):
+        """[(label, text)] of the figures a bake keyed (keyed_frames, path_error_mean_m,
+        path_error_max_m, foot_sliding_m_s, transitions_per_s, end_distance_m; then
+        end_reason and arrived, facing_fell_back where present) at `fps` frames per second:
+        the Results panel's rows, the batch bake's report and the operator's line."""
+        seconds = figures["keyed_frames"] / fps if fps > 0 else 0.0
+        rows = [
+            ("Length", f"{figures['keyed_frames']} frames ({seconds:.1f} s)"),
+            ("Path Error", f"mean {figures['path_error_mean_m']:.2f} m, max {figures['path_error_max_m']:.2f} m"),
+            ("Foot Sliding", f"{figures['foot_sliding_m_s'] * 100.0:.1f} cm/s"),
+            ("Transitions", f"{figures['transitions_per_s']:.2f} per second"),
+            ("End Distance", f"{figures['end_distance_m']:.2f} m"),
+        ]
+        if figures.get("end_reason"):          # (none for a bake saved before the row existed)
+            rows.append(("Arrived", "yes" if figures["arrived"] else
+                         f"no: {BakeResult.end_reason_text(figures['end_reason'])}"))
+        if figures.get("facing_fell_back"):
+            rows.append(("Facing", f"along the path at {figures['facing_fell_back']}: the clips could not keep "
+                                   f"its target"))
+        return rows
+
+    def summary(self, fps):
+        """One line of the keyed result: its action, the seconds the bake took, its figures."""
+        rows = dict(self.figure_rows(self.figures, fps))
+        return (f"'{self.action.name}': {rows['Length']}, {self.timings_s['total']:.1f} s to bake; path error "
+                f"{rows['Path Error']}; foot sliding {rows['Foot Sliding']}; transitions {rows['Transitions']}")
+
+
+# end reason (core.matching.Simulation.end_reason) -> (the Results' text, the warning's, which
+# formats {how}: 'Max Length ' or 'automatic ', and {cap}: the cap in seconds)
+END_REASONS = {
+    'cap': ("stopped at the Max Length cap", "it stopped at the {how}{cap:.0f} s cap"),
+    'walked_past_end': ("walked past the end", "it walked past the path's end without stopping"),
+    'arrival_timeout': ("did not settle at the end", "it did not settle at the path's end in time"),
+}
+END_REASON_OTHER = ("stopped before the end", "it stopped before the path's end")
+
+
+def world_matrix(ob):
+    """(4, 4) the object's world matrix as evaluated now (ob.matrix_world is stale after a
+    script sets its location, rotation or scale until the depsgraph is evaluated; one
+    evaluation, tens of ms)."""
+    import bpy
+    return np.array(ob.evaluated_get(bpy.context.evaluated_depsgraph_get()).matrix_world)
 
 
 def match_settings(settings):
@@ -279,14 +349,11 @@ def ground_xy_sampled(ob, scene, frames):
     The depsgraph handlers do not run for frame changes (the frame-change ones do)."""
     import bpy
     view_layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
-    frame, subframe = scene.frame_current, scene.frame_subframe
     xy = np.empty((len(frames), 2))
-    try:
+    with frame_set(scene):
         for i, f in enumerate(frames):
             scene.frame_set(int(f))
             xy[i] = ob.evaluated_get(view_layer.depsgraph).matrix_world.translation[:2]
-    finally:
-        scene.frame_set(frame, subframe=subframe)
     return xy
 
 
@@ -397,6 +464,8 @@ def from_scene(scene, cache_dir=None, **changes):
     fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"], fields["scene_fps"],
                                         fields["scene"], sample=True))
     target = fields["target"]
+    if target is not None and "target_world" not in fields:
+        fields["target_world"] = world_matrix(target)
     if target is not None and target.type == 'ARMATURE':
         fields.setdefault("target_bone_map", tuple(sorted(retarget.stored_map(target).items())))
         fields.setdefault("reference_frame", retarget.reference_frame(target))

@@ -9,6 +9,7 @@ import numpy as np
 from ..core import footlock, inertialize, quat, retarget
 from ..core.skeleton import Skeleton, bone_offsets
 from . import armature
+from .frame import frame_set
 
 BONE_MAP_PROP = "motion_matching_bone_map"
 
@@ -92,20 +93,17 @@ def body_map(ob):
 
 def _pose_at(ob, scene, frame, names):
     """Armature-space rotations (B, 4) and heads (B, 3) of bones `names` of `ob` posed at `frame`."""
-    saved = scene.frame_current
-    try:
-        scene.frame_set(frame)
+    with frame_set(scene, frame):
         mats = np.array([np.array(ob.pose.bones[n].matrix) for n in names])
-    finally:
-        scene.frame_set(saved)
     return quat.from_matrix(mats[:, :3, :3]), mats[:, :3, 3]
 
 
-def retargeter(ob, db, scene, bone_map=None, frame=None):
-    """core.retarget.Retargeter from the database's skeleton onto armature `ob`;
-    core.retarget.RetargetError (a MotionMatchingError) for a map that does not fit.
-    bone_map: role -> bone set by hand, and frame: the reference frame (None: rest pose);
-    both read from `ob` when bone_map is None (see BakeRequest.target_bone_map)."""
+def retargeter(ob, db, scene, bone_map=None, frame=None, world=None):
+    """core.retarget.Retargeter from the database's skeleton onto armature `ob` at world
+    matrix `world` (4, 4; None: its matrix_world); core.retarget.RetargetError (a
+    MotionMatchingError) for a map that does not fit. bone_map: role -> bone set by hand,
+    and frame: the reference frame (None: rest pose); both read from `ob` when bone_map is
+    None (see BakeRequest.target_bone_map)."""
     full = mapped_skeleton(ob)
     if bone_map is None:
         bone_map, frame = stored_map(ob), reference_frame(ob)
@@ -113,13 +111,14 @@ def retargeter(ob, db, scene, bone_map=None, frame=None):
     index = retarget.check_body_map(body, full.names, full.parents, full.rest, ob.name)
     reference = _pose_at(ob, scene, frame, full.names) if frame is not None else None
     source = source_skeleton(db)
-    return retarget.Retargeter(source, source_index(db), full, index, np.array(ob.matrix_world),
+    world = np.array(ob.matrix_world) if world is None else np.asarray(world, dtype=np.float64)
+    return retarget.Retargeter(source, source_index(db), full, index, world,
                                source_references=retarget.capture_references(db, source),
                                target_reference=reference)
 
 
 def start_roles(r):
-    """role -> target bone name for bridge.bake.start_state (hips, upper legs, feet)."""
+    """role -> target bone name for bridge.target.start_state (hips, upper legs, feet)."""
     names, idx = r.target.skeleton.names, r.target.index
     return {"hips": names[idx["hips"]], "left_upleg": names[idx["left_thigh"]],
             "right_upleg": names[idx["right_thigh"]], "left_foot": names[idx["left_foot"]],
@@ -135,14 +134,11 @@ def keyed_channels(r, ob, scene, frames):
     """Pose-bone rotations (F, K, 4) and hips location (F, 3) of the keyed bones
     (keyed_names(r)) of armature `ob` posed at `frames`: the channels transfer keys."""
     names = keyed_names(r)
-    saved = scene.frame_current
     basis = []
-    try:
+    with frame_set(scene):
         for f in frames:
             scene.frame_set(int(f))
             basis.append([np.array(ob.pose.bones[n].matrix_basis) for n in names])
-    finally:
-        scene.frame_set(saved)
     basis = np.array(basis)
     turn = basis[..., :3, :3] / np.linalg.norm(basis[..., :3, :3], axis=-2, keepdims=True)    # without pose scale
     return quat.unroll(quat.from_matrix(turn), axis=0), basis[:, 0, :3, 3]
@@ -156,23 +152,19 @@ def unkeyed_before(r, ob, scene, frame):
     paths = {fc.data_path for fc in bag.fcurves} if bag is not None else set()
     missing = [n for n in keyed_names(r) if not any(f'pose.bones["{bpy.utils.escape_identifier(n)}"].rotation_{m}'
                                                     in paths for m in ("quaternion", "euler", "axis_angle"))]
-    saved = scene.frame_current
-    try:
-        scene.frame_set(frame)
+    with frame_set(scene, frame):
         off = [f"{bone}['{prop}']" for bone, prop, value in switches(ob)
                if abs(float(ob.pose.bones[bone][prop]) - value) > 1e-6]
-    finally:
-        scene.frame_set(saved)
     return missing + off
 
 
-def continue_from(r, ob, scene, frame):
+def continue_from(r, ob, scene, frame, fps):
     """(pose-bone rotations (K, 4), angular velocities (K, 3) rad/s, hips location (3,) and
     velocity (3,) per second) of the keyed bones of armature `ob` at `frame`, from its
-    animation at frames frame - 1 and frame (keyed_channels; core.retarget.Retargeter.
-    continued's start)."""
+    animation at frames frame - 1 and frame of a scene at `fps` frames per second
+    (keyed_channels; core.retarget.Retargeter.continued's start)."""
     rotations, location = keyed_channels(r, ob, scene, (frame - 1, frame))
-    return inertialize.state_between(rotations, location, scene.render.fps / scene.render.fps_base)
+    return inertialize.state_between(rotations, location, fps)
 
 
 def transfer(r, db, source_baked, origin_xy, use_foot_locking, start=None, halflife_s=0.0):

@@ -10,7 +10,8 @@ import numpy as np
 from mathutils import Matrix
 
 from ..core.errors import MotionMatchingError
-from . import bake, paths
+from . import paths
+from . import target as target_bridge
 
 
 class StagingError(MotionMatchingError):
@@ -93,10 +94,7 @@ def character_copy(source, scene, name):
 def stand_at_path_start(ob, scene, path, db):
     """Move armature `ob` so that at Frame Start its hips stand on the path's first point
     (core Path `path`), facing along the path (the bake's own start pose, bridge.bake)."""
-    from . import retarget
-    roles = bake.database_roles(db) if retarget.uses_capture_skeleton(ob, db) else \
-        retarget.start_roles(retarget.retargeter(ob, db, scene))
-    position, heading, _ = bake.start_state(ob, scene, scene.motion_matching.frame_start, roles)
+    position, heading = target_bridge.character_start(ob, db, scene, scene.motion_matching.frame_start)
     tangent = path.tangents[0]
     turn = math.atan2(float(tangent[1]), float(tangent[0])) - heading
     goal = path.points[0]

@@ -141,3 +141,51 @@ def rows_with_tag(clip_tags_text, clip_index, tag):
     string per clip, Database.clip_tags)."""
     has = np.array([tag in parse_tags(text) for text in clip_tags_text], dtype=bool)
     return has[np.asarray(clip_index)] if len(has) else np.zeros(len(clip_index), bool)
+
+
+# --- a database's gaits and speeds (what the bake clamps drawn speeds to and marks ask for) ---
+
+def database_speed_range(db):
+    """(slowest, fastest) travel speed in m/s that core.database.Database `db` covers (its
+    candidate frames' root speed, 5th and 99th percentiles): drawn speeds are clamped to it."""
+    speed = np.linalg.norm(db.root_velocity[db.candidate], axis=1)
+    return max(0.3, float(np.percentile(speed, 5))), max(0.6, float(np.percentile(speed, 99)))
+
+
+def gait_tags(db):
+    """The gait tags the database's clips have (clip_tags, or the user's)."""
+    return {tag for text in db.clip_tags for tag in parse_tags(text)}
+
+
+def gait_tag(gait):
+    """The clip tag (TAGS or a user's) a mark's gait asks for, or None for 'AUTO'."""
+    return None if gait == 'AUTO' else gait.lower()
+
+
+MARK_LABELS = {'WALK': WALK, 'RUN': RUN}      # mark gaits read from the frames' gait labels, not the clips' tags
+
+
+def travel_speeds(db, gait):
+    """(n,) m/s: the root speeds of the candidate frames of core.database.Database `db` that
+    travel in `gait` (a mark's): for 'WALK' and 'RUN' the frames of that gait label at a
+    speed that asks for it (desired_gait: a run's start and stop frames are not its pace),
+    for another the moving frames of the clips with its tag (gait_tag)."""
+    speed = np.linalg.norm(db.root_velocity, axis=1)
+    if gait in MARK_LABELS:
+        frames = db.candidate & (db.gait == MARK_LABELS[gait]) & (desired_gait(speed) == MARK_LABELS[gait])
+    else:
+        frames = db.candidate & rows_with_tag(db.clip_tags, db.clip_index, gait_tag(gait)) & \
+            (speed >= STAND_BELOW_M_S)
+    return speed[frames]
+
+
+def gait_speeds(db, gaits=()):
+    """mark gait -> the database's typical travel speed (m/s) there: the median of its
+    travel_speeds, for 'WALK', 'RUN' and every other gait in `gaits` but 'AUTO' that has
+    such frames."""
+    typical = {}
+    for gait in ('WALK', 'RUN', *sorted(set(gaits) - {'AUTO', 'WALK', 'RUN'})):
+        speeds = travel_speeds(db, gait)
+        if len(speeds):
+            typical[gait] = float(np.median(speeds))
+    return typical

@@ -30,6 +30,7 @@ from typing import Optional
 import numpy as np
 
 from .errors import MotionMatchingError
+from .gait import gait_tag, travel_speeds
 from .path import ARRIVAL_DECEL_M_S2, Path, cumulative_travel_time, hold_samples, nearest_sample, stop_taper, \
     with_holds
 
@@ -224,28 +225,12 @@ GAIT_SPEED_PERCENTILES = (5.0, 95.0)   # a gait's clips travel at the speeds bet
 GAIT_SPEED_MARGIN = 0.15               # a schedule this fraction beyond them is still met (the pull toward the path)
 
 
-def gait_travel_speeds(db, gait):
-    """(n,) m/s: the root speeds of the candidate frames of core.database.Database `db` that
-    travel in `gait` (a mark's): for 'WALK' and 'RUN' the frames of that gait label at a
-    speed that asks for it (a run's start and stop frames are not its pace), for another
-    the moving frames of the clips with its tag (gait_tag)."""
-    from . import gait as gaits
-    speed = np.linalg.norm(db.root_velocity, axis=1)
-    labels = {'WALK': gaits.WALK, 'RUN': gaits.RUN}
-    if gait in labels:
-        frames = db.candidate & (db.gait == labels[gait]) & (gaits.desired_gait(speed) == labels[gait])
-    else:
-        frames = db.candidate & gaits.rows_with_tag(db.clip_tags, db.clip_index, gait_tag(gait)) & \
-            (speed >= gaits.STAND_BELOW_M_S)
-    return speed[frames]
-
-
 def gait_speed_ranges(db, gaits, percentiles=GAIT_SPEED_PERCENTILES):
-    """gait -> (slowest, fastest) m/s its clips travel at (gait_travel_speeds, between the
-    percentiles), for each gait in `gaits` other than 'AUTO' that has such frames."""
+    """gait -> (slowest, fastest) m/s its clips travel at (core.gait.travel_speeds, between
+    the percentiles), for each gait in `gaits` other than 'AUTO' that has such frames."""
     out = {}
     for gait in set(gaits) - {'AUTO'}:
-        speeds = gait_travel_speeds(db, gait)
+        speeds = travel_speeds(db, gait)
         if len(speeds):
             out[gait] = tuple(float(v) for v in np.percentile(speeds, percentiles))
     return out
@@ -408,11 +393,6 @@ class MarkFacing:
 
 # --- gaits by tags --------------------------------------------------------------------------
 GAIT_FACING_RAD = {'BACKWARD': np.pi, 'SIDESTEP': -0.5 * np.pi}   # facing relative to the travel
-
-
-def gait_tag(gait):
-    """The clip tag (core.gait.TAGS or a user's) a mark's gait asks for, or None for 'AUTO'."""
-    return None if gait == 'AUTO' else gait.lower()
 
 
 def gait_segments(marks, length_m):

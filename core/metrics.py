@@ -167,3 +167,27 @@ def bake_metrics(path, hips, toes, positions, hips_index, heading, transitions, 
         "facing_error_mean_deg": float(np.mean(facing_error_deg(heading, tangents)[moving])) if np.any(moving) else 0.0,
         "transitions_per_s": float(transitions / duration) if duration > 0 else 0.0,
     }
+
+
+def keyed_figures(path, sim, keyed, hips_index, toe_tips, scale, skip_s=1.0, facing_fell_back=""):
+    """bake_metrics of a bake as keyed, plus how its simulation ended: `keyed` the
+    core.output.BakedMotion the action holds (world metres, the scene's frame rate),
+    measured against the drawn `path` (path errors after skip_s) at its hips (index
+    hips_index) and toe tips (T, 2, 3); `sim` the core.matching.Simulation (at the
+    database rate, matched at the capture's size: `scale` turns its progress into the
+    drawn path's metres); facing_fell_back: the marks baked facing the path instead."""
+    # The simulation's progress and heading at the keyed frames (the database rate -> the scene's).
+    frames = np.arange(len(keyed.rotations)) * sim.fps / keyed.fps
+    steps = np.arange(len(sim.rows))
+    progress = np.interp(frames, steps, np.asarray(sim.path_s)) * scale
+    heading = np.interp(frames, steps, np.unwrap(np.asarray(sim.root_heading)))
+    figures = bake_metrics(path, keyed.world_positions[:, hips_index], toe_tips, keyed.world_positions, hips_index,
+                           heading, len(sim.transitions), keyed.fps, skip_s=skip_s, progress=progress)
+    figures["arrived"] = bool(sim.arrived)
+    figures["capped"] = bool(sim.capped)
+    figures["end_reason"] = sim.end_reason
+    figures["max_duration_s"] = float(sim.max_duration_s)
+    figures["stall_recoveries"] = int(sim.stall_recoveries)
+    figures["facing_fell_back"] = facing_fell_back
+    figures["frames"] = len(sim.rows)
+    return figures

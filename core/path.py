@@ -400,3 +400,51 @@ def _validated(points_world, times_s):
     if not np.all(np.isfinite(times)):
         raise PathError("The drawing times contain NaN or infinite values")
     return points, times
+
+
+# --- where a bake may start on a path, and for how many frames ---------------------------
+
+# Blender's frame limits (MAXFRAME, MINAFRAME): keys beyond them collapse.
+MAX_FRAME = 1048574
+MIN_FRAME = -1048574
+
+
+def check_start_on_path(path, position, max_start_distance_m, progress_window_m):
+    """PathError when a character at `position` (2,) m cannot start along `path` (world):
+    farther than max_start_distance_m from where its progress starts (the path's nearest
+    point within its first max(progress_window_m, 3) m, as core.matching starts), or with
+    less than MIN_LENGTH_M of the path ahead of that point."""
+    window = max(progress_window_m, 3.0)
+    s0 = nearest_forward(path, position, 0.0, window)
+    start_m = float(np.linalg.norm(path.position_at(s0) - position))
+    if start_m > max_start_distance_m:
+        s_any = nearest_forward(path, position, 0.0, path.length)
+        near_m = float(np.linalg.norm(path.position_at(s_any) - position))
+        where = "" if near_m > max_start_distance_m - 1e-6 else (
+            f" (it stands {near_m:.2f} m from a later part, {path.length - s_any:.2f} m before the path's end; "
+            f"the walk begins at the path's start)")
+        raise PathError(f"The character is {start_m:.2f} m from the path's start{where}, farther than "
+                        f"{max_start_distance_m:g} m: move the character or the path")
+    remaining_m = path.length - s0
+    s_any = nearest_forward(path, position, 0.0, path.length)
+    if np.linalg.norm(path.position_at(s_any) - position) + MIN_LENGTH_M < start_m:
+        # Nearer to a later part than to the start (a path ending just behind the
+        # character): what lies ahead of the character is what is left after that part.
+        remaining_m = min(remaining_m, path.length - s_any)
+    if remaining_m < MIN_LENGTH_M:
+        raise PathError(f"Only {remaining_m:.2f} m of the path lies ahead of the character's nearest point on it "
+                        f"(at least {MIN_LENGTH_M:g} m): the path ends at or behind the character. Draw it from "
+                        f"the character forward, or move the character to the path's start")
+
+
+def check_frame_range(frame_start, max_duration_s, scene_fps):
+    """PathError when the keys of a bake starting at frame_start and lasting up to
+    max_duration_s at scene_fps would leave Blender's frame range (MIN_FRAME, MAX_FRAME)."""
+    last = frame_start + int(np.ceil(max_duration_s * scene_fps))
+    if not MIN_FRAME <= frame_start <= MAX_FRAME:
+        raise PathError(f"Frame Start {frame_start} is outside Blender's frame range ({MIN_FRAME} to {MAX_FRAME}): "
+                        f"set a Frame Start inside it")
+    if last > MAX_FRAME:
+        raise PathError(f"Frame Start {frame_start}: a bake of up to {max_duration_s:.0f} s (Max Length) at "
+                        f"{scene_fps:g} fps would key frames up to {last}, past Blender's last frame {MAX_FRAME}: "
+                        f"lower Frame Start or Max Length")

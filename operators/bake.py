@@ -64,9 +64,7 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             self.report({'WARNING'}, f"'{target.name}' is in the '{source.name}' collection: the next Build "
                                      f"Database will read its baked action as a clip; move the rig out of it")
         f = result.figures
-        summary = (f"'{result.action.name}': {f['keyed_frames']} frames in {result.timings_s['total']:.1f} s; path "
-                   f"error mean {f['path_error_mean_m']:.2f} m, max {f['path_error_max_m']:.2f} m; foot sliding "
-                   f"{f['foot_sliding_m_s']:.3f} m/s; {f['transitions_per_s']:.1f} transitions/s")
+        summary = result.summary(job.request.scene_fps)
         if f["arrived"]:
             self.report({'INFO'}, f"Baked {summary}")
         else:          # the reason is one of result.warnings, reported above

@@ -17,6 +17,7 @@ import bpy
 from .. import properties
 from ..bridge import mocap, preview, store
 from ..bridge.live import status as live_status
+from ..bridge.request import BakeResult
 from ..core.errors import MotionMatchingError
 from ..core.path import cruise_speed_range
 
@@ -148,28 +149,22 @@ def bone_map_rows(ob):
 
 
 def result_rows(scene):
-    """[(label, formatted value with units)] of the last bake; [] before the first bake."""
+    """[(label, formatted value with units)] of the last bake (BakeResult.figure_rows of the
+    figures stored on the scene); [] before the first bake."""
     s = scene.motion_matching
     if not s.result_action:
         return []
-    fps = scene.render.fps / scene.render.fps_base
-    seconds = s.result_frames / fps if fps > 0 else 0.0
-    return [
-        ("Action", s.result_action),
-        ("Length", f"{s.result_frames} frames ({seconds:.1f} s)"),
-        ("Path Error", f"mean {s.result_path_error_mean:.2f} m, max {s.result_path_error_max:.2f} m"),
-        ("Foot Sliding", f"{s.result_foot_sliding * 100.0:.1f} cm/s"),
-        ("Transitions", f"{s.result_transitions_per_second:.2f} per second"),
-        ("End Distance", f"{s.result_end_distance:.2f} m"),
-    ] + ([("Arrived", "yes" if s.result_arrived else
-           f"no: {END_REASON_LABELS.get(s.result_end_reason, 'stopped before the end')}")]
-         if s.result_end_reason else []) + (      # (none for a bake saved before the row existed)
-        [("Facing", f"along the path at {s.result_facing_fell_back}: the clips could not keep its target")]
-        if s.result_facing_fell_back else [])
+    return [("Action", s.result_action)] + BakeResult.figure_rows(stored_figures(s), scene.render.fps /
+                                                                   scene.render.fps_base)
 
 
-END_REASON_LABELS = {'cap': "stopped at the Max Length cap", 'walked_past_end': "walked past the end",
-                     'arrival_timeout': "did not settle at the end"}
+def stored_figures(settings):
+    """The figures of the last bake as operators.bake.store_results saved them on the scene."""
+    return dict(keyed_frames=settings.result_frames, path_error_mean_m=settings.result_path_error_mean,
+                path_error_max_m=settings.result_path_error_max, foot_sliding_m_s=settings.result_foot_sliding,
+                transitions_per_s=settings.result_transitions_per_second,
+                end_distance_m=settings.result_end_distance, arrived=settings.result_arrived,
+                end_reason=settings.result_end_reason, facing_fell_back=settings.result_facing_fell_back)
 
 
 # --- panels ---------------------------------------------------------------------------

@@ -474,16 +474,16 @@ def speed_text(settings, timed):
     return f"{settings.speed:g} m/s{corners} (no drawing times)"
 
 
-def report_figures(scene):
+def report_figures(addon, scene):
+    """The Results panel's rows of the bake (BakeResult.figure_rows), one a line."""
     s = scene.motion_matching
     fps = scene.render.fps / scene.render.fps_base
     target = s.target.name if s.target else "?"
-    log(f"baked '{s.result_action}' onto '{target}': {s.result_frames} frames "
-        f"({s.result_frames / fps:.1f} s at {fps:g} fps), frames {s.frame_start}-{s.frame_start + s.result_frames - 1}")
-    log(f"  path error    mean {s.result_path_error_mean:.3f} m, max {s.result_path_error_max:.3f} m")
-    log(f"  foot sliding  {s.result_foot_sliding:.4f} m/s")
-    log(f"  transitions   {s.result_transitions_per_second:.2f} per second")
-    log(f"  end distance  {s.result_end_distance:.3f} m")
+    log(f"baked '{s.result_action}' onto '{target}' at {fps:g} fps, frames {s.frame_start}-"
+        f"{s.frame_start + s.result_frames - 1}")
+    result = addon.bridge.bake.result_for(s.result_action)
+    for label, text in result.figure_rows(result.figures, fps):
+        log(f"  {label.lower():13s} {text}")
 
 
 def run(args):
@@ -579,7 +579,7 @@ def run(args):
         raise BatchError(f"Bake Motion failed: {operator_message(e)}") from None
     if 'FINISHED' not in result or not settings.result_action:
         raise BatchError(f"Bake Motion did not finish ({', '.join(sorted(result))})")
-    report_figures(scene)
+    report_figures(addon, scene)
 
     scene.frame_start = settings.frame_start
     scene.frame_end = settings.frame_start + max(settings.result_frames, 1) - 1
@@ -627,12 +627,8 @@ def render_result_preview(addon, scene, target, folder, final_folder):
     settings = scene.motion_matching
     result = addon.bridge.bake.result_for(settings.result_action)
     db = addon.bridge.store.get(settings.database_key)
-    rt = addon.bridge.retarget
-    if rt.uses_capture_skeleton(target, db):
-        names = [db.bone_names[db.roles[r]] for r in ("hips", "left_upleg", "right_upleg")]
-    else:
-        roles = rt.start_roles(rt.retargeter(target, db, scene))
-        names = [roles[r] for r in ("hips", "left_upleg", "right_upleg")]
+    roles = addon.bridge.target.start_roles(target, db, scene)
+    names = [roles[r] for r in ("hips", "left_upleg", "right_upleg")]
     heads, _ = harness.read_back(target, result.action, names, [])
     across = heads[:, 2, :2] - heads[:, 1, :2]
     data = {"hips": heads[:, 0].tolist(), "heading": np.arctan2(across[:, 0], -across[:, 1]).tolist(),

@@ -47,7 +47,7 @@ def read_back(ob, action, db):
 def source_sliding(addon, db, target):
     """The same toe-tip sliding measure on the source clips themselves (no mirrors)."""
     core = addon.core
-    skeleton = addon.bridge.bake.target_skeleton(target, db)
+    skeleton = addon.bridge.target.target_skeleton(target, db)
     values = []
     for c in np.flatnonzero(~db.clip_mirrored):
         grot, gpos = core.output.clip_world_pose(db, c, skeleton)

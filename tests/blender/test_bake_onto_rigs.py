@@ -36,10 +36,9 @@ def add_metarig(name, location=(0.0, 0.0, 0.0)):
 
 def start_of(addon, db, ob):
     """(ground position, heading) of a retargeted rig at Frame Start, as the bake reads it."""
-    rt, bake = addon.bridge.retarget, addon.bridge.bake
     scene = bpy.context.scene
-    r = rt.retargeter(ob, db, scene)
-    position, heading, _ = bake.start_state(ob, scene, scene.motion_matching.frame_start, rt.start_roles(r))
+    r = addon.bridge.retarget.retargeter(ob, db, scene)
+    position, heading = addon.bridge.target.character_start(ob, db, scene, scene.motion_matching.frame_start)
     return position, heading, r
 
 

@@ -245,7 +245,7 @@ def test_clip_tags_are_automatic_editable_from_python_and_part_of_the_database_k
         assert settings.database_key != key
         rebuilt = harness.database(addon)
         assert rebuilt.clip_tags[rebuilt.clip_names.index("Male2_B3_Walk")] == "walk,sneak"
-        assert "sneak" in addon.bridge.bake.gait_tags(rebuilt)
+        assert "sneak" in addon.core.gait.gait_tags(rebuilt)
     finally:
         clip.motion_matching_clip_tags = ""
         bpy.ops.motion_matching.build_database()

@@ -114,7 +114,7 @@ def child(zip_path, report_path):
 
     from importlib import import_module
     paths = import_module(MODULE + ".bridge.paths")
-    bake_bridge = import_module(MODULE + ".bridge.bake")
+    target_bridge = import_module(MODULE + ".bridge.target")
     store = import_module(MODULE + ".bridge.store")
     preferences = import_module(MODULE + ".preferences")
 
@@ -148,8 +148,7 @@ def child(zip_path, report_path):
     settings.target = target
 
     # A 4 m straight stroke from the rig's feet along its heading, drawn at walking speed.
-    position, heading, _ = bake_bridge.start_state(target, scene, settings.frame_start,
-                                                   bake_bridge.database_roles(db))
+    position, heading = target_bridge.character_start(target, db, scene, settings.frame_start)
     s = np.linspace(0.0, PATH_LENGTH_M, int(PATH_LENGTH_M / 0.05) + 1)
     points = np.asarray(position)[:2] + s[:, None] * np.array([np.cos(heading), np.sin(heading)])
     path = paths.new_path_object(scene, "Straight Path")

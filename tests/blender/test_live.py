@@ -111,7 +111,7 @@ def test_live_rebakes_when_the_targets_bone_map_is_edited(addon, live_on):
     with_reference = rebaked(addon, target, first)
     bone_map.reference_frame = 2
     with_frame = rebaked(addon, target, with_reference)
-    bone_map.hips = addon.bridge.bake.database_roles(harness.database(addon))["hips"]
+    bone_map.hips = addon.bridge.target.start_roles(target, harness.database(addon), bpy.context.scene)["hips"]
     rebaked(addon, target, with_frame)
 
 

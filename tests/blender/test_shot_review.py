@@ -22,7 +22,7 @@ PLANT_DRIFT_M = 0.03           # a planted toe tip moves at most this far during
 def world(addon):
     db = harness.sample_scene(addon, FPS)
     target = harness.make_character()
-    skeleton = addon.bridge.bake.target_skeleton(target, db)
+    skeleton = addon.bridge.target.target_skeleton(target, db)
     source = shot_review.review_source(db, skeleton, addon.core.output)
     ad = target.animation_data
     return target, db, source, {"standing clip": (ad.action, ad.action_slot)}
