@@ -6,7 +6,6 @@ the foot lock as it was before issue 17 and as it is); a contact sheet of a walk
 Every bake is an operator bake read back from Blender (frame_set), TANGENT facing, 30 Hz.
 """
 
-import contextlib
 import pathlib
 
 import numpy as np
@@ -18,22 +17,35 @@ from devkit import shot_review  # noqa: E402
 CORNER_PATH = "zigzag"
 
 
-@contextlib.contextmanager
-def old_foot_lock(addon):
-    """The foot lock as before issue 17: hard reach clamp, no blend-in, no smoothing of the
-    correction, no hips drop, each clip's own floor (for the figure's 'before')."""
-    ik, fl = addon.core.ik, addon.core.footlock
-    saved = (ik.SOFT_REACH_M, ik.LOCK_BLEND_IN_S, fl.OFFSET_SMOOTHING_FRAMES, fl.HEIGHT_CORRECTION_SMOOTHING_FRAMES,
-             fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION, fl.HIPS_SHIFT_MAX_M, fl.HEEL_RAISE_MAX_DEG)
-    ik.SOFT_REACH_M, ik.LOCK_BLEND_IN_S = 0.0, 0.0
-    fl.OFFSET_SMOOTHING_FRAMES = fl.HEIGHT_CORRECTION_SMOOTHING_FRAMES = 0.0
-    fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION = 0.0, 2.0  # (no standing clip: no floor re-base)
-    fl.HIPS_SHIFT_MAX_M = fl.HEEL_RAISE_MAX_DEG = 0.0       # (no body move, no heel raise)
-    try:
-        yield
-    finally:
-        (ik.SOFT_REACH_M, ik.LOCK_BLEND_IN_S, fl.OFFSET_SMOOTHING_FRAMES, fl.HEIGHT_CORRECTION_SMOOTHING_FRAMES,
-         fl.HIPS_DROP_MAX_M, fl.STAND_CLIP_FRACTION, fl.HIPS_SHIFT_MAX_M, fl.HEEL_RAISE_MAX_DEG) = saved
+# The foot lock as before issue 17 (core.footlock.FootLockSettings): hard reach clamp, no
+# blend-in, no smoothing of the correction, no hips drop, each clip's own floor (no
+# standing clip: no floor re-base), no body move, no heel raise.
+OLD_FOOT_LOCK = dict(soft_reach_m=0.0, lock_blend_in_s=0.0, offset_smoothing_frames=0.0,
+                     height_correction_smoothing_frames=0.0, hips_drop_max_m=0.0, stand_clip_fraction=2.0,
+                     hips_shift_max_m=0.0, heel_raise_max_deg=0.0)
+
+
+def old_lock_bake(addon, harness, db, target, name):
+    """(heads, tips, rows, BakeResult) of `name` as operator_bake's, with the feet locked as
+    before issue 17 (OLD_FOOT_LOCK): the bake without foot locking (harness.bake, its action
+    written as the operator writes one: the next bake starts from it), locked by
+    core.footlock.lock_feet; world heads of db.bone_names and toe tips (the figure's
+    'before'). The character is the capture's rig at scale 1 and the scene at the
+    database's rate, so these are the frames an operator bake would key."""
+    import bpy
+    position, heading = harness.character_start(addon, target)
+    points, times = path_suite.SHOT_REVIEW[name]()
+    harness.make_path(addon, path_suite.place(points, position, heading), times)
+    result = harness.bake(addon, facing='TANGENT', use_foot_locking=False)
+    assert tuple(target.scale) == (1.0, 1.0, 1.0) and bpy.context.scene.render.fps == db.fps
+    skeleton = addon.bridge.target.target_skeleton(target, db)
+    settings = addon.core.footlock.FootLockSettings(**OLD_FOOT_LOCK)
+    locked = addon.core.footlock.lock_feet(db, result.baked, skeleton, np.array(target.matrix_world),
+                                           settings=settings)
+    toes = [db.roles[s] for s in ("left_toe", "right_toe")]
+    tips = np.stack([skeleton.tail(t, locked.world_rotations[:, t], locked.world_positions[:, t]) for t in toes],
+                    axis=1)
+    return locked.world_positions, tips, result.simulation.rows, result
 
 
 def operator_bake(addon, harness, db, target, name):
@@ -73,9 +85,8 @@ def run(addon, harness, db, target, output, render_preview=None, log=print):
             keep[name] = (heads, tips, rows, result)
     # Before (the old lock) for the figure.
     before = {}
-    with old_foot_lock(addon):
-        for name in ("straight_walk", "stop_and_go"):
-            before[name] = operator_bake(addon, harness, db, target, name)
+    for name in ("straight_walk", "stop_and_go"):
+        before[name] = old_lock_bake(addon, harness, db, target, name)
     try:
         out["figure"] = figure(db, output / "shot_review.png", before, keep, source)
     except Exception as e:  # noqa: BLE001  (the report says what failed)

@@ -1,5 +1,7 @@
 """Foot locking: planted toes stay where they landed (two-bone leg IK), released smoothly."""
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
@@ -33,6 +35,21 @@ HIPS_SHIFT_PASSES = 3          # the locks move with the body: solved again this
 CONTINUE_EASE_IN_S = 0.5       # continuing animation before the bake: the lock eases in over this
 
 
+@dataclass(frozen=True)
+class FootLockSettings:
+    """The shape of the lock, for lock_feet; the defaults are the constants above (and
+    core.ik's soft reach and blend-in). A comparison (benchmarks/bench_shot_review.py's
+    lock before issue 17) passes other values."""
+    soft_reach_m: float = ik.SOFT_REACH_M            # the last this much of a leg's reach eases in
+    lock_blend_in_s: float = ik.LOCK_BLEND_IN_S      # a lock takes hold over this much of a contact's start
+    offset_smoothing_frames: float = OFFSET_SMOOTHING_FRAMES
+    height_correction_smoothing_frames: float = HEIGHT_CORRECTION_SMOOTHING_FRAMES
+    hips_drop_max_m: float = HIPS_DROP_MAX_M
+    stand_clip_fraction: float = STAND_CLIP_FRACTION   # over 1: no captured stand (no floor re-base)
+    hips_shift_max_m: float = HIPS_SHIFT_MAX_M
+    heel_raise_max_deg: float = HEEL_RAISE_MAX_DEG
+
+
 def leg_chain(skeleton, roles, side):
     """(upleg, knee, foot, toe) bone indices of one leg, or None when the chain is not direct."""
     upleg, foot, toe = roles[f"{side}_upleg"], roles[f"{side}_foot"], roles[f"{side}_toe"]
@@ -42,9 +59,9 @@ def leg_chain(skeleton, roles, side):
     return upleg, knee, foot, toe
 
 
-def _stand_planted_heights(db):
+def _stand_planted_heights(db, stand_clip_fraction=STAND_CLIP_FRACTION):
     """(C,) median planted toe height (db.toe_height over db.contacts) of each clip, and the
-    planted toe heights of the captured stands (the clips standing over STAND_CLIP_FRACTION
+    planted toe heights of the captured stands (the clips standing over stand_clip_fraction
     of their frames; core.gait) in one array (empty without any)."""
     from . import gait
     clips = len(db.clip_names)
@@ -54,7 +71,7 @@ def _stand_planted_heights(db):
         rows = slice(db.clip_starts[c], db.clip_starts[c + 1])
         planted = db.toe_height[rows][db.contacts[rows]]
         medians[c] = np.median(planted) if planted.size else np.nan
-        if np.mean(db.gait[rows] == gait.STAND) >= STAND_CLIP_FRACTION and planted.size:
+        if np.mean(db.gait[rows] == gait.STAND) >= stand_clip_fraction and planted.size:
             standing.append(planted)
     return medians, np.concatenate(standing)
 
@@ -66,21 +83,23 @@ def stand_toe_height_m(db):
     return float(np.median(standing)) if standing.size else None
 
 
-def planted_height_offsets(db):
+def planted_height_offsets(db, stand_clip_fraction=STAND_CLIP_FRACTION):
     """(C,) metres to take off each clip's toe heights (db.toe_height) so that its planted
     toes (median over its contact frames) stand as high as in the captured stand
     (stand_toe_height_m): every clip's floor is estimated from its own toes, and a walk's
-    estimate lies lower than its planted toes. Zeros when the database has no standing clip."""
-    medians, standing = _stand_planted_heights(db)
+    estimate lies lower than its planted toes. Zeros when the database has no standing clip
+    (no clip standing stand_clip_fraction of its frames)."""
+    medians, standing = _stand_planted_heights(db, stand_clip_fraction)
     if not standing.size:
         return np.zeros(len(medians))
     return np.nan_to_num(medians - float(np.median(standing)))
 
 
-def _reach_m(gpos, upleg, knee, foot):
-    """(F,) how far the ankle may be from the hip joint with the leg short of its soft reach."""
+def _reach_m(gpos, upleg, knee, foot, soft_m):
+    """(F,) how far the ankle may be from the hip joint with the leg short of its soft
+    reach (the last soft_m metres of its reach)."""
     return (np.linalg.norm(gpos[:, knee] - gpos[:, upleg], axis=1) + np.linalg.norm(
-        gpos[:, foot] - gpos[:, knee], axis=1)) - ik.REACH_MARGIN_M - ik.SOFT_REACH_M
+        gpos[:, foot] - gpos[:, knee], axis=1)) - ik.REACH_MARGIN_M - soft_m
 
 
 def _widest_within(v, frames):
@@ -109,17 +128,18 @@ def toe_tip(skeleton, chain, grot, gpos):
 
 
 def _ankle_targets(skeleton, chain, grot, gpos, contact, toe_height, floor_z, dt, release_halflife_s,
-                   unlock_radius_m, lock_at):
+                   unlock_radius_m, lock_at, settings):
     """(F, 3) where the ankle goes so that the toe tip is held: at its lock (exactly, the
     whole plant, ground plane) while in contact, at the source clip's height always.
     lock_at (F, 3): where a plant starting at each frame locks (the animation's toe tip
-    before the body moved toward planted feet, so that moves do not carry on)."""
+    before the body moved toward planted feet, so that moves do not carry on). settings:
+    FootLockSettings (the blend-in and the correction's smoothing)."""
     upleg, knee, foot, toe = chain
     # Pin the toe tip (what touches the floor); the ankle moves with the tip's correction
     # so the foot keeps its orientation.
     tip = toe_tip(skeleton, chain, grot, gpos)
     targets, _ = ik.foot_lock_targets(tip, contact, dt, release_halflife_s, unlock_radius_m,
-                                      blend_in_s=ik.LOCK_BLEND_IN_S, lock_at=lock_at)
+                                      blend_in_s=settings.lock_blend_in_s, lock_at=lock_at)
     # The lock holds the tip in place on the ground plane; its height is the one the
     # source clip had (the contact may begin a little above the floor, and blending two
     # clips after a jump would otherwise skim a swinging foot along it).
@@ -128,23 +148,23 @@ def _ankle_targets(skeleton, chain, grot, gpos, contact, toe_height, floor_z, dt
     # Outside plants the correction is smoothed in time, so that releases blend out over a
     # few frames (the lock's blend-in eases it in); inside, the toe stays exactly where
     # it was planted.
-    smooth = gaussian_smooth(correction[:, :2], OFFSET_SMOOTHING_FRAMES)
+    smooth = gaussian_smooth(correction[:, :2], settings.offset_smoothing_frames)
     correction[:, :2] = np.where(contact[:, None], correction[:, :2], smooth)
-    correction[:, 2] = gaussian_smooth(correction[:, 2], HEIGHT_CORRECTION_SMOOTHING_FRAMES)
+    correction[:, 2] = gaussian_smooth(correction[:, 2], settings.height_correction_smoothing_frames)
     return gpos[:, foot] + correction
 
 
-def _heel_raise(hip, ankle, tip, reach, contact):
+def _heel_raise(hip, ankle, tip, reach, contact, max_deg):
     """Rotations (F, 4) of a planted foot about its toe tip (F, 3) that bring its ankle
-    (F, 3) within reach (F,) of the hip joint (F, 3) where it is not (the heel rises, the
-    toe stays), eased in and out; and the ankle so turned (F, 3)."""
+    (F, 3) within reach (F,) of the hip joint (F, 3) where it is not (the heel rises at most
+    max_deg, the toe stays), eased in and out; and the ankle so turned (F, 3)."""
     to_hip, to_ankle = hip - tip, ankle - tip
     d, r = np.linalg.norm(to_hip, axis=1), np.linalg.norm(to_ankle, axis=1)
     cos_want = (d ** 2 + r ** 2 - reach ** 2) / np.maximum(2.0 * d * r, 1e-12)
     want = np.arccos(np.clip(cos_want, -1.0, 1.0))
     now = np.arccos(np.clip(np.sum(to_hip * to_ankle, axis=1) / np.maximum(d * r, 1e-12), -1.0, 1.0))
     short = contact & (np.linalg.norm(ankle - hip, axis=1) > reach)
-    angle = np.clip(np.where(short, now - want, 0.0), 0.0, np.radians(HEEL_RAISE_MAX_DEG))
+    angle = np.clip(np.where(short, now - want, 0.0), 0.0, np.radians(max_deg))
     if not angle.any():
         return np.tile([1.0, 0.0, 0.0, 0.0], (len(angle), 1)), ankle
     angle = gaussian_smooth(maximum_filter1d(angle, 3), HEEL_RAISE_SMOOTHING_FRAMES)
@@ -170,33 +190,34 @@ def _knee_pole(skeleton, gpos, grot, chain):
     return gaussian_smooth(bend, KNEE_POLE_SMOOTHING_FRAMES)
 
 
-def _hips_shift(gpos, chains, ankle_targets):
-    """(F, 3) horizontal world move of the whole body toward the ankle targets its legs
-    cannot reach short of their soft reach (the root moves instead of a planted foot)."""
+def _hips_shift(gpos, chains, ankle_targets, soft_m, max_m):
+    """(F, 3) horizontal world move (at most max_m) of the whole body toward the ankle
+    targets its legs cannot reach short of their soft reach (soft_m; the root moves instead
+    of a planted foot)."""
     need = np.zeros((len(gpos), 3))
     for chain, target in zip(chains, ankle_targets):
         if chain is None:
             continue
         upleg, knee, foot, _ = chain
         to_target = target - gpos[:, upleg]
-        reach = _reach_m(gpos, upleg, knee, foot)
+        reach = _reach_m(gpos, upleg, knee, foot, soft_m)
         across = np.linalg.norm(to_target[:, :2], axis=1)
         allowed = np.sqrt(np.maximum(reach ** 2 - to_target[:, 2] ** 2, 0.0))
         short = np.maximum(across - allowed, 0.0)
         need[:, :2] += to_target[:, :2] * (short / np.maximum(across, 1e-9))[:, None]
     length = np.linalg.norm(need, axis=1)
-    need *= (np.minimum(length, HIPS_SHIFT_MAX_M) / np.maximum(length, 1e-12))[:, None]
+    need *= (np.minimum(length, max_m) / np.maximum(length, 1e-12))[:, None]
     if not need.any():
         return need
     return gaussian_smooth(_widest_within(need, 2.0 * HIPS_SHIFT_SMOOTHING_FRAMES), HIPS_SHIFT_SMOOTHING_FRAMES)
 
 
-def _capped_shift(moved, shift):
+def _capped_shift(moved, shift, max_m):
     """shift (F, 3), cut so that the body's whole move (moved + shift) stays within
-    HIPS_SHIFT_MAX_M of where the animation put it, over all passes together."""
+    max_m of where the animation put it, over all passes together."""
     total = moved + shift
     length = np.linalg.norm(total, axis=1)
-    scale = np.minimum(1.0, HIPS_SHIFT_MAX_M / np.maximum(length, 1e-12))
+    scale = np.minimum(1.0, max_m / np.maximum(length, 1e-12))
     return total * scale[:, None] - moved
 
 
@@ -212,15 +233,17 @@ def landing_shares(db, rows):
 
 
 def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
-              unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0, ease_in_s=0.0):
+              unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0, ease_in_s=0.0, settings=None):
     """BakedMotion with the legs re-solved so toes in contact (db.contacts of the rows
     played) do not slide and every toe tip is as high above the floor (z = floor_z) as in
     the source clip; feet keep their orientation. Where a leg cannot reach its planted
     toe (a root correction or a clip switch moved the body away from it), the body moves
-    toward the foot instead of the foot sliding: down (at most HIPS_DROP_MAX_M) and across
-    (at most HIPS_SHIFT_MAX_M). ease_in_s: the whole correction (legs, drop, move) grows
+    toward the foot instead of the foot sliding: down (at most hips_drop_max_m) and across
+    (at most hips_shift_max_m). ease_in_s: the whole correction (legs, drop, move) grows
     from none at frame 0 to full over this (smoothstep), so that a bake continuing the
-    animation before it starts from that animation's pose (CONTINUE_EASE_IN_S)."""
+    animation before it starts from that animation's pose (CONTINUE_EASE_IN_S). settings:
+    FootLockSettings (None: the defaults)."""
+    settings = settings or FootLockSettings()
     local_rest = fk.rest_locals(skeleton)
     rotations = baked.rotations.copy()
     # World space, so that the floor is z = floor_z whatever the rig's object transform;
@@ -239,7 +262,7 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         # out): walking and running toes keep their clip's heights.
         from . import gait
         standing = gaussian_smooth((db.gait[baked.rows] == gait.STAND).astype(np.float64), STAND_BLEND_FRAMES)
-        offset = planted_height_offsets(db)[db.clip_index[baked.rows]] * standing
+        offset = planted_height_offsets(db, settings.stand_clip_fraction)[db.clip_index[baked.rows]] * standing
         toe_height = np.maximum(toe_height - offset[:, None], 0.0)
     # Where a foot cannot reach its floor height with the leg short of its soft reach limit
     # (a straight standing leg over a clip whose floor is lower), the root moves down
@@ -253,11 +276,12 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         tip = skeleton.tail(toe, grot[:, toe], gpos[:, toe])
         want = gpos[:, foot] - gpos[:, upleg]
         want[:, 2] += floor_z + toe_height[:, k] - tip[:, 2]
-        reach = _reach_m(gpos, upleg, knee, foot)
+        reach = _reach_m(gpos, upleg, knee, foot, settings.soft_reach_m)
         across = np.sum(want[:, :2] ** 2, axis=1)
         need = -want[:, 2] - np.sqrt(np.maximum(reach ** 2 - across, 0.0))
-        drop = np.maximum(drop, np.clip(need, 0.0, HIPS_DROP_MAX_M))
-    drop = np.minimum(gaussian_smooth(drop, HIPS_DROP_SMOOTHING_FRAMES) * 1.5, HIPS_DROP_MAX_M) if drop.any() else drop
+        drop = np.maximum(drop, np.clip(need, 0.0, settings.hips_drop_max_m))
+    drop = np.minimum(gaussian_smooth(drop, HIPS_DROP_SMOOTHING_FRAMES) * 1.5, settings.hips_drop_max_m) \
+        if drop.any() else drop
     root_location = baked.root_location
     if drop.any():
         delta = np.zeros((len(drop), 3))
@@ -272,13 +296,15 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     def ankle_targets():
         return [None if chain is None else _ankle_targets(
             skeleton, chain, grot, gpos, contacts[:, k], toe_height[:, k], floor_z, dt, release_halflife_s,
-            unlock_radius_m, landings[k] + follows[:, None] * moved) for k, chain in enumerate(chains)]
+            unlock_radius_m, landings[k] + follows[:, None] * moved, settings) for k, chain in enumerate(chains)]
 
     # The body moves toward planted toes its legs cannot reach (solved a few times: each
     # move changes what the legs reach); feet land where the animation puts them.
     targets = ankle_targets()
-    for _ in range(HIPS_SHIFT_PASSES if HIPS_SHIFT_MAX_M > 0.0 else 0):
-        shift = _capped_shift(moved, _hips_shift(gpos, chains, targets))
+    max_shift_m = settings.hips_shift_max_m
+    for _ in range(HIPS_SHIFT_PASSES if max_shift_m > 0.0 else 0):
+        shift = _capped_shift(moved, _hips_shift(gpos, chains, targets, settings.soft_reach_m, max_shift_m),
+                              max_shift_m)
         if not shift.any():
             break
         gpos, root_location = _move_world(gpos, root_location, shift, matrix_world, skeleton)
@@ -291,10 +317,11 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         # What the body's move left out of reach: the heel rises about the planted toe.
         tip_target = ankle_target + toe_tip(skeleton, chain, grot, gpos) - gpos[:, foot]
         turn, ankle_target = _heel_raise(gpos[:, upleg], ankle_target, tip_target,
-                                         _reach_m(gpos, upleg, knee, foot), contacts[:, chains.index(chain)])
+                                         _reach_m(gpos, upleg, knee, foot, settings.soft_reach_m),
+                                         contacts[:, chains.index(chain)], settings.heel_raise_max_deg)
         new_up, new_knee = ik.two_bone_ik(gpos[:, upleg], gpos[:, knee], gpos[:, foot], ankle_target,
                                           grot[:, upleg], grot[:, knee], pole_dir=_knee_pole(skeleton, gpos, grot, chain),
-                                          soft_m=ik.SOFT_REACH_M)
+                                          soft_m=settings.soft_reach_m)
         foot_global = quat.mul(turn, grot[:, foot])
         parent_of_up = skeleton.parents[upleg]
         base_up = quat.mul(grot[:, parent_of_up], local_rest[0][upleg]) if parent_of_up >= 0 \
