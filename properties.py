@@ -6,7 +6,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 from .core import defaults as D
-from .core.retarget import BODY_ROLES, ROLE_LABELS
+from .core.body_map import BODY_ROLES, ROLE_LABELS
 
 
 def _is_armature(_self, ob):

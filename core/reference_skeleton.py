@@ -1,5 +1,5 @@
 """Every clip on the database's skeleton (the first clip's): a clip of the same capture
-exported on its own with other rest orientations converted (core.retarget), and
+exported on its own with other rest orientations converted (core.rest_conversion), and
 clips of another library's skeleton retargeted onto it between the two skeletons' mean
 walking poses (core.retarget.Retargeter).
 """
@@ -7,7 +7,7 @@ walking poses (core.retarget.Retargeter).
 import numpy as np
 
 from . import features as feat
-from . import fk, gait, quat, retarget
+from . import body_map, fk, gait, quat, rest_conversion, retarget
 from .clip import ClipData
 from .clip_checks import DatabaseError
 from .skeleton import bone_offsets, check_same_skeleton
@@ -15,12 +15,12 @@ from .skeleton import bone_offsets, check_same_skeleton
 
 def _on_reference(clip, first):
     """`clip` on the first clip's skeleton when the two differ only in rest orientations
-    (core.retarget.differs_only_in_rest: each clip exported to FBX on its own), converted
-    by core.retarget.to_reference_skeleton; otherwise `clip` itself."""
+    (core.rest_conversion.differs_only_in_rest: each clip exported to FBX on its own), converted
+    by core.rest_conversion.to_reference_skeleton; otherwise `clip` itself."""
     if clip is first or check_same_skeleton(first.skeleton, clip.skeleton) is None or \
-            not retarget.differs_only_in_rest(first.skeleton, clip.skeleton):
+            not rest_conversion.differs_only_in_rest(first.skeleton, clip.skeleton):
         return clip
-    rotations, location = retarget.to_reference_skeleton(clip.skeleton, clip.matrix_world, clip.rotations,
+    rotations, location = rest_conversion.to_reference_skeleton(clip.skeleton, clip.matrix_world, clip.rotations,
                                                          clip.root_location, first.skeleton, first.matrix_world)
     return ClipData(clip.name, clip.fps, first.skeleton, rotations, location, np.array(first.matrix_world),
                     clip.first_frame, clip.tags)
@@ -44,12 +44,12 @@ def skeleton_key(skeleton):
 
 
 def body_index(skeleton, name):
-    """role -> bone index of the body map (core.retarget.detect_body_map, check_body_map) of
+    """role -> bone index of the body map (core.body_map.detect_body_map, check_body_map) of
     `skeleton`; DatabaseError naming clip `name` when it does not map."""
     try:
-        body = retarget.detect_body_map(skeleton.names, skeleton.parents)
-        return retarget.check_body_map(body, skeleton.names, skeleton.parents, skeleton.rest, name)
-    except retarget.RetargetError as e:
+        body = body_map.detect_body_map(skeleton.names, skeleton.parents)
+        return body_map.check_body_map(body, skeleton.names, skeleton.parents, skeleton.rest, name)
+    except body_map.RetargetError as e:
         raise DatabaseError(f"Clip '{name}' has another skeleton than the database's and cannot be retargeted onto "
                             f"it: {e}") from None
 

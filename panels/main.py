@@ -132,19 +132,19 @@ def bone_map_rows(ob):
     status line: how the bake will key it, or what is wrong with its map (then no bones).
     Never raises."""
     from ..bridge import retarget as bridge_retarget
-    from ..core import retarget as core_retarget
+    from ..core import body_map
     if ob is None or ob.type != 'ARMATURE' or not hasattr(ob.data, "motion_matching_bone_map"):
         return [], ""
     try:
         found = bridge_retarget.body_map(ob)
         skeleton = bridge_retarget.mapped_skeleton(ob)
-        core_retarget.check_body_map(found, skeleton.names, skeleton.parents, skeleton.rest, ob.name)
+        body_map.check_body_map(found, skeleton.names, skeleton.parents, skeleton.rest, ob.name)
         status = ("Rigify rig: keys its FK controls (a DEF-/ORG- bone picked keys its control), IK/FK "
-                  "switches at FK" if core_retarget.is_rigify_rig(
+                  "switches at FK" if body_map.is_rigify_rig(
             [b.name for b in ob.data.bones]) else f"{len(found)} roles mapped; other bones are never keyed")
     except MotionMatchingError as error:            # drawn, never raised (the bake reports it too)
         found, status = {}, str(error)
-    rows = [(role, core_retarget.ROLE_LABELS[role], found.get(role, "")) for role in core_retarget.BODY_ROLES]
+    rows = [(role, body_map.ROLE_LABELS[role], found.get(role, "")) for role in body_map.BODY_ROLES]
     return rows, status
 
 

@@ -263,7 +263,7 @@ def test_the_bone_map_panel_shows_one_picker_per_role_and_the_detected_bones(add
     bpy.types.MOTION_MATCHING_PT_bake_bones.draw(FakePanel(CheckedLayout(log)), bpy.context)
     props = [name for kind, name in log if kind == "prop"]
     labels = [text for kind, text in log if kind == "label"]
-    assert set(addon.core.retarget.BODY_ROLES) <= set(props)
+    assert set(addon.core.body_map.BODY_ROLES) <= set(props)
     assert "thigh.L" in labels and "spine.006" in labels
     assert any("roles mapped" in text for text in labels)
     # The map is stored on the armature data: a bone set by hand is shown in its field.

@@ -4,7 +4,7 @@ clear errors, and the transfer exact onto a renamed, re-rolled copy of the sourc
 import numpy as np
 import pytest
 
-from core import fk, quat, retarget
+from core import body_map, fk, quat, rest_conversion, retarget
 from core.skeleton import Skeleton
 
 # (name, parent, head, tail) of a small humanoid in ACCAD/CMU BVH names, metres, facing -Y.
@@ -54,8 +54,8 @@ def skeleton(body=BODY, rename=None, roll=0.0, scale=1.0, seed=0):
 
 
 def index_of(skel):
-    m = retarget.detect_body_map(skel.names, skel.parents)
-    return retarget.check_body_map(m, skel.names, skel.parents, skel.rest)
+    m = body_map.detect_body_map(skel.names, skel.parents)
+    return body_map.check_body_map(m, skel.names, skel.parents, skel.rest)
 
 
 def random_motion(skel, frames=40, seed=1, angle=0.35, lower_m=0.0):
@@ -200,10 +200,10 @@ def test_roles_are_detected_for_common_conventions(convention):
         del side
     names = [n for n, _ in spec]
     parents = np.array([names.index(p) if p else -1 for _, p in spec])
-    found = retarget.detect_body_map(names, parents)
+    found = body_map.detect_body_map(names, parents)
     for role, bone in expect.items():
         assert found.get(role) == bone, (convention, role, found.get(role))
-    assert set(retarget.REQUIRED_ROLES) <= set(found)
+    assert set(body_map.REQUIRED_ROLES) <= set(found)
 
 
 def test_unmapped_bones_between_mapped_ones_are_never_keyed_and_feet_plant_on_the_target():
@@ -238,22 +238,22 @@ def test_unmapped_bones_between_mapped_ones_are_never_keyed_and_feet_plant_on_th
 def test_bad_maps_say_what_is_wrong_and_where_to_fix_it():
     skel = skeleton()
     names, parents, rest = skel.names, skel.parents, skel.rest
-    good = retarget.detect_body_map(names, parents)
-    with pytest.raises(retarget.RetargetError, match="Left Shin.*Bone Map"):
-        retarget.check_body_map({k: v for k, v in good.items() if k != "left_shin"}, names, parents, rest)
-    with pytest.raises(retarget.RetargetError, match="two roles"):
-        retarget.check_body_map({**good, "left_toe": good["left_foot"]}, names, parents, rest)
-    with pytest.raises(retarget.RetargetError, match="no such bone"):
-        retarget.detect_body_map(names, parents, {"left_foot": "Gone"})
-    with pytest.raises(retarget.RetargetError, match="humanoid"):
-        retarget.check_body_map(retarget.detect_body_map(["Bone", "Bone.001"], np.array([-1, 0])),
+    good = body_map.detect_body_map(names, parents)
+    with pytest.raises(body_map.RetargetError, match="Left Shin.*Bone Map"):
+        body_map.check_body_map({k: v for k, v in good.items() if k != "left_shin"}, names, parents, rest)
+    with pytest.raises(body_map.RetargetError, match="two roles"):
+        body_map.check_body_map({**good, "left_toe": good["left_foot"]}, names, parents, rest)
+    with pytest.raises(body_map.RetargetError, match="no such bone"):
+        body_map.detect_body_map(names, parents, {"left_foot": "Gone"})
+    with pytest.raises(body_map.RetargetError, match="humanoid"):
+        body_map.check_body_map(body_map.detect_body_map(["Bone", "Bone.001"], np.array([-1, 0])),
                                 ["Bone", "Bone.001"], np.array([-1, 0]), np.stack([np.eye(4)] * 2))
     squashed = rest.copy()
     squashed[names.index("LeftLeg"), :3, 3] = squashed[names.index("LeftUpLeg"), :3, 3]
-    with pytest.raises(retarget.RetargetError, match="degenerate"):
-        retarget.check_body_map(good, names, parents, squashed)
-    with pytest.raises(retarget.RetargetError, match="not below"):
-        retarget.check_body_map({**good, "left_shin": "RightLeg", "right_shin": "LeftLeg"}, names, parents, rest)
+    with pytest.raises(body_map.RetargetError, match="degenerate"):
+        body_map.check_body_map(good, names, parents, squashed)
+    with pytest.raises(body_map.RetargetError, match="not below"):
+        body_map.check_body_map({**good, "left_shin": "RightLeg", "right_shin": "LeftLeg"}, names, parents, rest)
 
 
 def test_clips_whose_rest_poses_differ_convert_to_the_reference_skeleton_exactly():
@@ -271,20 +271,20 @@ def test_clips_whose_rest_poses_differ_convert_to_the_reference_skeleton_exactly
     rest[:, :3, :3] = quat.to_matrix(quat.mul(grot[0], roll))
     rest[:, :3, 3] = gpos[0]
     clip_skel = Skeleton(list(reference.names), reference.parents.copy(), rest, reference.lengths)
-    assert retarget.differs_only_in_rest(reference, clip_skel)
+    assert rest_conversion.differs_only_in_rest(reference, clip_skel)
     from core.skeleton import check_same_skeleton
     assert check_same_skeleton(reference, clip_skel) is not None      # refused as it was before
     motion = quat.from_scaled_angle_axis(rng.normal(0, 0.3, (30, reference.bone_count, 3)))
     location = rng.normal(0, 0.1, (30, 3))
     world = np.eye(4)
     world[:3, 3] = (0.5, 0.2, 0.0)
-    rotations, root = retarget.to_reference_skeleton(clip_skel, world, motion, location, reference, np.eye(4))
+    rotations, root = rest_conversion.to_reference_skeleton(clip_skel, world, motion, location, reference, np.eye(4))
     _, want = fk.to_world(world, *fk.forward(clip_skel, motion, location))
     _, got = fk.forward(reference, rotations, root)
     assert np.abs(got - want).max() < 1e-9
     # Another hierarchy is not converted (it keeps the clear "another skeleton" error).
     other = Skeleton(list(reference.names), np.roll(reference.parents, 1), reference.rest, reference.lengths)
-    assert not retarget.differs_only_in_rest(reference, other)
+    assert not rest_conversion.differs_only_in_rest(reference, other)
 
 
 def test_a_continued_transfer_starts_from_the_animation_before_it_and_settles_on_the_bake():
@@ -451,24 +451,24 @@ TARGET_CONVENTIONS = {
 @pytest.mark.parametrize("convention", list(TARGET_CONVENTIONS))
 def test_every_role_of_a_target_is_detected_for_the_rigs_users_bring(convention):
     names, parents, expect = TARGET_CONVENTIONS[convention]()
-    found = retarget.detect_body_map(names, parents)
+    found = body_map.detect_body_map(names, parents)
     wrong = {role: (found.get(role), bone) for role, bone in expect.items() if found.get(role) != bone}
     assert not wrong and set(found) == set(expect), (convention, wrong, set(found) ^ set(expect))
     rest = np.stack([np.eye(4)] * len(names))
     rest[:, :3, 3] = np.arange(len(names))[:, None] * [0.01, 0.02, 0.03]     # distinct heads
-    index = retarget.check_body_map(found, names, parents, rest)
-    neck = retarget.chain_between(parents, index["head"], index["chest"])
+    index = body_map.check_body_map(found, names, parents, rest)
+    neck = body_map.chain_between(parents, index["head"], index["chest"])
     assert [names[i] for i in neck][-1] == expect["head"] and len(neck) >= 2, neck   # the neck lies between
 
 
 def test_a_rigify_bone_map_takes_deformation_bones_as_the_controls_that_drive_them():
-    names = list(retarget.RIGIFY_CONTROL_PARENTS)
-    parents = np.array([names.index(p) if p else -1 for p in retarget.RIGIFY_CONTROL_PARENTS.values()])
-    found = retarget.detect_body_map(names, parents, {"left_thigh": "DEF-thigh.L.001", "right_hand": "ORG-hand.R",
+    names = list(body_map.RIGIFY_CONTROL_PARENTS)
+    parents = np.array([names.index(p) if p else -1 for p in body_map.RIGIFY_CONTROL_PARENTS.values()])
+    found = body_map.detect_body_map(names, parents, {"left_thigh": "DEF-thigh.L.001", "right_hand": "ORG-hand.R",
                                                       "chest": "DEF-spine.003", "hips": "torso"})
-    assert found == retarget.RIGIFY_CONTROLS
-    with pytest.raises(retarget.RetargetError, match="Rigify rig.*'thigh_fk.L'.*DEF- or ORG-.*Bone Map"):
-        retarget.detect_body_map(names, parents, {"left_thigh": "MCH-thigh_ik.L"})
+    assert found == body_map.RIGIFY_CONTROLS
+    with pytest.raises(body_map.RetargetError, match="Rigify rig.*'thigh_fk.L'.*DEF- or ORG-.*Bone Map"):
+        body_map.detect_body_map(names, parents, {"left_thigh": "MCH-thigh_ik.L"})
 
 
 def _chain(rests):
@@ -495,7 +495,7 @@ def test_a_clip_whose_bones_are_rolled_otherwise_keeps_its_bones_world_rotations
     rng = np.random.default_rng(3)
     rotations = quat.normalize(np.tile([1.0, 0.0, 0.0, 0.0], (20, 3, 1)) + 0.3 * rng.normal(size=(20, 3, 4)))
     root = rng.normal(size=(20, 3)) * 0.1
-    out_rot, out_loc = retarget.to_reference_skeleton(source, np.eye(4), rotations, root, reference, np.eye(4))
+    out_rot, out_loc = rest_conversion.to_reference_skeleton(source, np.eye(4), rotations, root, reference, np.eye(4))
     s_rot, s_pos = fk.forward(source, rotations, root)
     r_rot, r_pos = fk.forward(reference, out_rot, out_loc)
     assert np.abs(r_pos - s_pos).max() < 1e-9
