@@ -37,9 +37,9 @@ def build_selected(addon, obs):
 @pytest.fixture(scope="module")
 def bandai(addon):
     """A scene with every Bandai Namco clip imported in one call (automatic units) and the
-    database built from those that last the 1 s a clip needs (the build names the four
-    that do not, all at once); a target rig: one of its clips imported again, outside the
-    database collection."""
+    database built from the library as shipped (the build leaves out, with a warning naming
+    them, the four clips shorter than the 1 s a clip needs); a target rig: one of its clips
+    imported again, outside the database collection."""
     if not BANDAI_DIR.is_dir():
         pytest.skip("the Bandai Namco dataset is not in ../shared")
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -53,18 +53,14 @@ def bandai(addon):
     assert len(clips) == len(files) == 21
     units = {ob["motion_matching_unit"] for ob in clips}
     bpy.ops.object.select_all(action='DESELECT')
-    with pytest.raises(RuntimeError) as refused:
-        bpy.ops.motion_matching.build_database()
     short = [ob for ob in clips if (ob.animation_data.action.frame_range[1] - 1) / ob["motion_matching_fps"] < 1.0]
-    for ob in short:
-        bpy.data.objects.remove(ob)
     assert bpy.ops.motion_matching.build_database() == {'FINISHED'}
     db = harness.database(addon)
     target = harness.import_clips_outside([BANDAI_DIR / "dataset-1_walk_normal_001.bvh"])[0]
     target.name = "Bandai"
     scene.motion_matching.target = target
     ad = target.animation_data
-    return dict(db=db, units=units, refused=str(refused.value), short=len(short), target=target,
+    return dict(db=db, units=units, short=len(short), target=target,
                 start=(ad.action, ad.action_slot))
 
 
@@ -80,8 +76,8 @@ def standing_start(bandai):
 def test_the_library_builds_with_automatic_units_and_holds_the_hips_locomotion(addon, bandai):
     db = bandai["db"]
     assert bandai["units"] == {"centimetres"}
-    # Four clips of the library are under the 1 s a clip needs: named in one message.
-    assert bandai["short"] == 4 and "and 3 more under 1 s" in bandai["refused"], bandai["refused"]
+    # Four clips of the library are under the 1 s a clip needs: left out (with a warning).
+    assert bandai["short"] == 4
     assert len(db.clip_names) == 2 * 17
     # The database's root is the hips role's bone, not the motionless floor joint.
     assert db.bone_names[0] == "Hips" and "joint_Root" not in db.bone_names and db.roles["hips"] == 0
@@ -91,7 +87,7 @@ def test_the_library_builds_with_automatic_units_and_holds_the_hips_locomotion(a
     for clip, low, high in (("dataset-1_walk_normal_001", 1.0, 1.4), ("dataset-1_walk_old_001", 0.5, 0.9),
                             ("dataset-1_dash_old_001", 3.0, 4.0)):
         assert low < np.median(speed[names == clip]) < high, clip
-    assert addon.core.database.locomotion_warning(db) is None
+    assert addon.core.clip_checks.locomotion_warning(db) is None
     # Styles from the file names are clip tags.
     tags = dict(zip(db.clip_names, db.clip_tags))
     assert tags["dataset-1_walk_tired_001"] == "walk,tired" and tags["dataset-1_run_old_001"] == "run,old"
@@ -143,7 +139,7 @@ def test_bakes_on_the_library_rig_follow_suite_paths_within_the_suite_limits(add
 def source_sliding(addon, db, target):
     """The toe-tip sliding measure on the library's clips themselves (no mirrors)."""
     core = addon.core
-    skeleton = addon.bridge.bake.target_skeleton(target, db)
+    skeleton = addon.bridge.target.target_skeleton(target, db)
     values = []
     for c in np.flatnonzero(~db.clip_mirrored):
         grot, gpos = core.output.clip_world_pose(db, c, skeleton)
