@@ -4,10 +4,11 @@ F-curves suffice (numpy forward kinematics in core.fk)."""
 import numpy as np
 import bpy
 
-from ..core import database, fk, gait, quat
-from ..core.database import ClipData
+from ..core import fk, gait, quat
+from ..core.clip import ClipData, body_rooted
 from ..core.errors import MotionMatchingError
 from ..core.skeleton import Skeleton
+from .frame import frame_set
 
 SOURCE_FPS_PROP = "motion_matching_fps"
 
@@ -98,7 +99,7 @@ def _curve_values(fc, frames):
 
 def read_clip(ob, scene, frame_range=None, role_overrides=None):
     """ClipData of an armature's action: (F, B, 4) rotations and (F, 3) root location at the
-    action's integer frames, on the skeleton of its body (core.database.body_rooted: an
+    action's integer frames, on the skeleton of its body (core.clip.body_rooted: an
     armature whose root is not its hips, the hips role by role_overrides or by name, gives
     its hips and the bones below them, posed where the whole chain puts them). Raises
     ArmatureError when the object cannot be a clip."""
@@ -120,7 +121,7 @@ def read_clip(ob, scene, frame_range=None, role_overrides=None):
     clip = ClipData(name=ob.name, fps=source_fps(ob, scene), skeleton=skeleton, rotations=rotations,
                     root_location=location, matrix_world=np.array(ob.matrix_world, dtype=np.float64),
                     first_frame=int(frames[0]), tags=clip_tags_of(ob), locations=locations)
-    return database.body_rooted(clip, role_overrides)
+    return body_rooted(clip, role_overrides)
 
 
 def clip_tags_of(ob):
@@ -170,19 +171,16 @@ def _read_fcurves(ob, bag, skeleton, frames):
 
 def _read_by_frame_set(ob, scene, skeleton, frames):
     """Fallback for rigs with constraints or drivers: evaluate each frame with the depsgraph."""
-    saved = scene.frame_current
     count = len(frames)
     bones = skeleton.bone_count
     matrices = np.empty((count, bones, 4, 4))
     buf = np.empty(bones * 16, dtype=np.float32)
     index = [ob.pose.bones.find(n) for n in skeleton.names]
-    try:
+    with frame_set(scene):
         for k, f in enumerate(frames):
             scene.frame_set(int(f))
             ob.pose.bones.foreach_get("matrix", buf)
             matrices[k] = buf.reshape(-1, 4, 4).transpose(0, 2, 1)[index]
-    finally:
-        scene.frame_set(saved)
     global_rot = quat.from_matrix(matrices[..., :3, :3])
     rotations, location = fk.inverse(skeleton, global_rot, matrices[:, 0, :3, 3])
     locations = fk.locations_of(skeleton, global_rot, matrices[..., :3, 3])
@@ -217,9 +215,5 @@ def world_heads_at(ob, scene, frame, in_draw=False):
         _, positions = fk.forward(clip.skeleton, clip.rotations[:1], clip.root_location[:1])
         matrix = np.array(ob.matrix_world)
         return positions[0] @ matrix[:3, :3].T + matrix[:3, 3], clip.skeleton.names
-    saved = scene.frame_current
-    try:
-        scene.frame_set(frame)
+    with frame_set(scene, frame):
         return pose_world_positions(ob), names
-    finally:
-        scene.frame_set(saved)
