@@ -63,19 +63,19 @@ def build_library(harness, name):
     return time.perf_counter() - started, None
 
 
-def make_rig(harness, addon, db, kind, folder):
-    """(rig, judged bone names (hips first), toe bone names) of target `kind`."""
+def make_rig(harness, addon, db, library, kind, folder):
+    """(rig, judged bone names (hips first), toe bone names) of target `kind`, for the
+    database `db` of `library`."""
     import bpy
     names = list(db.bone_names)
     roles = db.roles
     toes = [names[roles["left_toe"]], names[roles["right_toe"]]]
     if kind in ("capture", "mixamo_fbx"):
-        first = next(ob for ob in addon.bridge.mocap.database_collection(bpy.context.scene).objects
-                     if ob.type == 'ARMATURE' and [b.name for b in ob.data.bones] == names)
-        ob = first.copy()
-        ob.data = first.data.copy()
+        # A walk of the library whose skeleton the database holds (its first clip's), imported again.
+        first = next(path for path in library_files(library) if path.stem in db.clip_names[0] or
+                     db.clip_names[0] in path.stem)
+        ob = harness.import_clips_outside([first])[0]
         ob.animation_data_clear()
-        bpy.context.scene.collection.objects.link(ob)
         for pb in ob.pose.bones:
             pb.location, pb.rotation_quaternion, pb.rotation_euler = (0, 0, 0), (1, 0, 0, 0), (0, 0, 0)
         ob.name = f"bench_{kind}"
@@ -96,10 +96,10 @@ def make_rig(harness, addon, db, kind, folder):
     return rig, list(_META), ["toe.L", "toe.R"]
 
 
-def bake_rig(harness, addon, db, kind, folder):
+def bake_rig(harness, addon, db, library, kind, folder):
     """Figures (dict) of the S-curve baked onto a fresh rig of `kind`, read back."""
     import bpy
-    ob, judged, toes = make_rig(harness, addon, db, kind, folder)
+    ob, judged, toes = make_rig(harness, addon, db, library, kind, folder)
     scene = bpy.context.scene
     scene.motion_matching.target = ob
     harness.suite_path(addon, PATH_NAME, ob)
@@ -151,7 +151,7 @@ def run(harness, addon, log=print):
             db = harness.database(addon)
             log(f"  {library}: {len(db.clip_names)} clips built in {build_s:.1f} s")
             for kind in RIGS:
-                record = bake_rig(harness, addon, db, kind, folder)
+                record = bake_rig(harness, addon, db, library, kind, folder)
                 record.update(library=library, build_s=build_s, clips=len(db.clip_names))
                 records.append(record)
                 log(f"    {kind:10s} {record['ms_per_frame']:.2f} ms/frame, path {record['path_error_mean_m']:.3f} m, "
