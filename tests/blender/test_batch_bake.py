@@ -14,11 +14,20 @@ from conftest import ACCAD_DIR, REPO_DIR
 BATCH = REPO_DIR / "tools" / "batch_bake.py"
 
 
+def _as_from_a_shell():
+    """The child starts with SIGINT at its default, as a shell starts it: a pytest-xdist
+    worker ignores SIGINT and a child inherits that (SIG_IGN survives exec); so started, the
+    batch bake lost a Ctrl-C sent inside Blender's BVH importer (the test timed out under
+    `make test`'s two workers, and passed on one)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(args):
     env = dict(os.environ)
     env.pop("BLENDER_USER_RESOURCES", None)                  # the command isolates its own
     return subprocess.Popen([sys.executable, str(BATCH), *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=str(REPO_DIR))
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=str(REPO_DIR),
+                            preexec_fn=_as_from_a_shell)
 
 
 def test_argument_errors_exit_2_and_failures_exit_1(tmp_path):
