@@ -33,14 +33,7 @@ def car_beside(addon, harness, target, name="Car", along_m=5.0, left_m=3.0):
 
 def operator_bake(addon, harness, db, target):
     """(hips (T, 2), heading (T,) read back at the scene rate, BakeResult); the target's action restored."""
-    import bpy
-    ad = target.animation_data
-    action, slot = ad.action, ad.action_slot
-    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-    baked = ad.action
-    result = addon.bridge.bake.result_for(baked.name)
-    heads, _ = harness.read_back(target, baked, db.bone_names, [])
-    ad.action, ad.action_slot = action, slot
+    heads, result = harness.baked_and_read(addon, target, db.bone_names)
     i = db.roles
     across = heads[:, i["right_upleg"], :2] - heads[:, i["left_upleg"], :2]
     return heads[:, i["hips"], :2], np.arctan2(across[:, 0], -across[:, 1]), result

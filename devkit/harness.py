@@ -210,6 +210,35 @@ def read_back(ob, action, bone_names, toe_bones):
 
 
 
+def baked_and_read(addon, target, bone_names, restore=None):
+    """(world heads (T, B, 3) of bone_names read back at the scene rate, the BakeResult) of
+    a bake of the scene's settings through the operator onto `target`; afterwards the
+    target holds `restore` ((action, slot)) or, without it, the action it had before."""
+    ad = target.animation_data
+    if restore is None and ad is not None:
+        restore = (ad.action, ad.action_slot)
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    baked = target.animation_data.action
+    result = addon.bridge.bake.result_for(baked.name)
+    heads, _ = read_back(target, baked, bone_names, [])
+    if restore is not None:
+        target.animation_data.action, target.animation_data.action_slot = restore
+    return heads, result
+
+
+def source_sliding(addon, db, target):
+    """The toe-tip sliding measure (core.metrics.foot_sliding, m/s) on the database's own
+    clips (no mirrors), posed on `target`'s skeleton: the mean over the clips."""
+    core = addon.core
+    skeleton = addon.bridge.target.target_skeleton(target, db)
+    values = []
+    for c in np.flatnonzero(~db.clip_mirrored):
+        grot, gpos = core.output.clip_world_pose(db, c, skeleton)
+        toes = skeleton.tails(grot, gpos)[:, [db.roles["left_toe"], db.roles["right_toe"]]]
+        values.append(core.metrics.foot_sliding(toes, db.fps))
+    return float(np.mean(values))
+
+
 def as_other_tools_import(ob, rotation_x_deg=90.0, scale=0.01, matrix=None, under_empty=False):
     """Put armature `ob` and its child meshes into the convention FBX files from other tools
     (Mixamo, Maya, Unity) import with (BLENDER_NOTES 7.3): the armature object carries

@@ -44,18 +44,6 @@ def read_back(ob, action, db):
     return heads[:, i["hips"]], tips, heads, heading
 
 
-def source_sliding(addon, db, target):
-    """The same toe-tip sliding measure on the source clips themselves (no mirrors)."""
-    core = addon.core
-    skeleton = addon.bridge.target.target_skeleton(target, db)
-    values = []
-    for c in np.flatnonzero(~db.clip_mirrored):
-        grot, gpos = core.output.clip_world_pose(db, c, skeleton)
-        toes = skeleton.tails(grot, gpos)[:, [db.roles["left_toe"], db.roles["right_toe"]]]
-        values.append(core.metrics.foot_sliding(toes, db.fps))
-    return float(np.mean(values))
-
-
 @pytest.fixture
 def without_foot_locking(world):
     settings = bpy.context.scene.motion_matching
@@ -94,7 +82,7 @@ def test_bake_follows_the_path_naturally(addon, world, name, skip_s, max_error, 
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     drawn = path.speed_at(progress[moving]).mean()
     assert abs(speed / drawn - 1.0) <= goals.SPEED_RATIO_TOLERANCE, (name, speed, drawn)
-    assert metrics.foot_sliding(tips, FPS) <= source_sliding(addon, db, target), name
+    assert metrics.foot_sliding(tips, FPS) <= harness.source_sliding(addon, db, target), name
     # ...and not because the feet hover: planted toes stand on the floor as in the capture
     # (each foot is planted over half the time when walking or running).
     grounded = np.mean(tips[moving, :, 2] < 0.025)

@@ -132,20 +132,8 @@ def test_bakes_on_the_library_rig_follow_suite_paths_within_the_suite_limits(add
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     drawn = path.speed_at(progress[moving]).mean()
     assert abs(speed / drawn - 1.0) <= goals.SPEED_RATIO_TOLERANCE, (name, speed, drawn)
-    assert metrics.foot_sliding(tips, FPS) <= source_sliding(addon, db, target), name
+    assert metrics.foot_sliding(tips, FPS) <= harness.source_sliding(addon, db, target), name
     assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2, name
-
-
-def source_sliding(addon, db, target):
-    """The toe-tip sliding measure on the library's clips themselves (no mirrors)."""
-    core = addon.core
-    skeleton = addon.bridge.target.target_skeleton(target, db)
-    values = []
-    for c in np.flatnonzero(~db.clip_mirrored):
-        grot, gpos = core.output.clip_world_pose(db, c, skeleton)
-        toes = skeleton.tails(grot, gpos)[:, [db.roles["left_toe"], db.roles["right_toe"]]]
-        values.append(core.metrics.foot_sliding(toes, db.fps))
-    return float(np.mean(values))
 
 
 def add_marks(ob, marks):
@@ -263,5 +251,5 @@ def test_accad_and_bandai_build_one_database_and_a_bake_plays_both(addon, both, 
     moving = (np.arange(len(hips)) >= FPS) & (progress < path.length - 1.5)
     ratio = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean() / path.speed_at(progress[moving]).mean()
     assert abs(ratio - 1.0) <= goals.SPEED_RATIO_TOLERANCE, ratio
-    assert metrics.foot_sliding(tips, FPS) <= source_sliding(addon, db, target)
+    assert metrics.foot_sliding(tips, FPS) <= harness.source_sliding(addon, db, target)
     assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2

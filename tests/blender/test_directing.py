@@ -46,13 +46,8 @@ def add_marks(ob, marks):
 
 def bake_read_back(addon, world):
     """(hips ground positions (T, 2) read back at the scene rate, the BakeResult)."""
-    target, db, (action, slot) = world
-    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-    baked = target.animation_data.action
-    result = addon.bridge.bake.result_for(baked.name)
-    heads, _ = harness.read_back(target, baked, db.bone_names, [])
-    ad = target.animation_data
-    ad.action, ad.action_slot = action, slot
+    target, db, start = world
+    heads, result = harness.baked_and_read(addon, target, db.bone_names, restore=start)
     return heads[:, db.roles["hips"], :2], result
 
 

@@ -34,14 +34,8 @@ def facing(request, world):
 def bake_read_back(addon, world):
     """(world heads (T, B, 3) read back at the scene rate, the BakeResult); the target's
     standing clip put back."""
-    target, db, (action, slot) = world
-    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-    baked = target.animation_data.action
-    result = addon.bridge.bake.result_for(baked.name)
-    heads, _ = harness.read_back(target, baked, db.bone_names, [])
-    ad = target.animation_data
-    ad.action, ad.action_slot = action, slot
-    return heads, result
+    target, db, start = world
+    return harness.baked_and_read(addon, target, db.bone_names, restore=start)
 
 
 def drawn(addon, world, points, times):
