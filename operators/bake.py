@@ -11,7 +11,7 @@ import bpy
 from .. import preferences
 from ..bridge import bake as bake_bridge
 from ..bridge import mocap, request as bake_request
-from ..core.errors import MotionMatchingError
+from ..core.errors import STOPS
 from .modal import ModalProgress, is_interactive
 
 STEP_BUDGET_S = 0.05       # work per timer event: the UI stays responsive and Esc is seen
@@ -79,7 +79,7 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
     def execute(self, context):
         try:
             return self._finish(context, self._prepare(context))
-        except MotionMatchingError as e:
+        except STOPS as e:
             return self._fail(e)
 
     def invoke(self, context, event):
@@ -87,7 +87,7 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             return self.execute(context)
         try:
             self._job = self._prepare(context)
-        except MotionMatchingError as e:
+        except STOPS as e:
             return self._fail(e)
         self._steps = self._job.run()
         return self.start_modal(context, "Baking motion... (Esc to cancel)", 0.001)
@@ -107,7 +107,7 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
                 return {'RUNNING_MODAL'}
             self.end_modal(context)
             return self._finish(context, self._job)
-        except MotionMatchingError as e:
+        except STOPS as e:
             return self._fail(e)
         finally:
             if not running:               # any failure too: the timer and progress bar end

@@ -8,7 +8,7 @@ import bpy
 from .. import preferences, properties
 from ..bridge import armature, mocap, store
 from ..core import clip_checks, reference_skeleton
-from ..core.errors import MotionMatchingError
+from ..core.errors import MotionMatchingError, STOPS
 
 
 class SourceError(MotionMatchingError):
@@ -84,7 +84,7 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
         try:
             obs = source_armatures(context)
             clips = [armature.read_clip(ob, context.scene, role_overrides=overrides) for ob in obs]
-        except MotionMatchingError as e:
+        except STOPS as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         obs, clips, short = without_short_clips(obs, clips)
@@ -97,7 +97,7 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
                 clips, cache_dir, settings.database_fps, settings.use_mirror,
                 properties.feature_weights(settings), overrides,
                 progress=lambda f: wm.progress_update(int(100 * f)))
-        except MotionMatchingError as e:
+        except STOPS as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}
         finally:

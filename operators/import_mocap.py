@@ -8,7 +8,7 @@ from bpy.props import CollectionProperty, EnumProperty, FloatProperty, StringPro
 from bpy_extras.io_utils import ImportHelper
 
 from ..bridge import mocap
-from ..core.errors import MotionMatchingError
+from ..core.errors import STOPS
 
 
 class MOTION_MATCHING_OT_import_mocap(bpy.types.Operator, ImportHelper):
@@ -64,7 +64,7 @@ class MOTION_MATCHING_OT_import_mocap(bpy.types.Operator, ImportHelper):
                                               self.fps if self.fps_mode == 'MANUAL' else None,
                                               progress=lambda f: wm.progress_update(int(100 * f)),
                                               database_fps=settings.database_fps, mirror=settings.use_mirror)
-        except MotionMatchingError as e:
+        except STOPS as e:
             self.report({'ERROR'}, f"{e}. Nothing was imported.")
             return {'CANCELLED'}
         finally:

@@ -11,7 +11,7 @@ from .. import preferences
 from ..bridge import pace as pace_bridge
 from ..bridge import store
 from ..core import pace_train
-from ..core.errors import MotionMatchingError
+from ..core.errors import STOPS
 from .modal import ModalProgress, is_interactive
 
 STATUS_KEY = "motion_matching_pace_status"   # scene custom property shown by the panel
@@ -71,7 +71,7 @@ class MOTION_MATCHING_OT_train_pace_network(ModalProgress, bpy.types.Operator):
         wm = context.window_manager
         try:
             self._db, self._cache_dir, steps = self._prepare(context)
-        except MotionMatchingError as e:
+        except STOPS as e:
             return self._fail(context, str(e))
         wm.progress_begin(0, 100)
         try:
@@ -91,7 +91,7 @@ class MOTION_MATCHING_OT_train_pace_network(ModalProgress, bpy.types.Operator):
             return self.execute(context)
         try:
             self._db, self._cache_dir, self._steps = self._prepare(context)
-        except MotionMatchingError as e:
+        except STOPS as e:
             return self._fail(context, str(e))
         return self.start_modal(context, "Training the pace network... (Esc to cancel)", 0.01)
 

@@ -250,24 +250,19 @@ def check_outputs(args):
 
 class Interrupt:
     """Ctrl-C (SIGINT) once bpy is loaded: Blender's own handling would ignore it, so a
-    Python handler is installed again. It raises the add-on's domain error, which every
-    operator catches and reports as a clean failure (an import removes what it made, a bake
-    its half-written action); run() then stops and main() exits with 130. Inside Blender's
-    own Python (its BVH importer, say), where an error would print a traceback, the error
-    is raised instead as soon as control is back in the add-on's or this script's code.
+    Python handler is installed again. It raises KeyboardInterrupt, which the long operators
+    catch and report as a clean failure (core.errors.STOPS: an import removes what it made,
+    a bake its half-written action); run() then stops and main() exits with 130. Inside
+    Blender's own Python (its BVH importer, say), where an error would print a traceback,
+    it is raised instead as soon as control is back in the add-on's or this script's code.
     Outputs are only renamed into place at the very end, so an interrupted run leaves none."""
     requested = False
-    raised = ()            # the error type the handler raises, once installed (for main's except)
 
     @classmethod
-    def install(cls, error_type, foreign_dir):
-        class Interrupted(error_type):
-            pass
-        cls.raised = (Interrupted,)
-
+    def install(cls, foreign_dir):
         def raise_here(frame, event, arg):
             sys.settrace(None)
-            raise Interrupted("interrupted (Ctrl-C)")
+            raise KeyboardInterrupt("interrupted (Ctrl-C)")
 
         def handler(signum, frame):
             cls.requested = True
@@ -282,7 +277,7 @@ class Interrupt:
             while ours < len(stack) and stack[ours].f_code.co_filename.startswith(foreign_dir):
                 ours += 1
             if ours == 0:
-                raise Interrupted("interrupted (Ctrl-C)")
+                raise KeyboardInterrupt("interrupted (Ctrl-C)")
             if ours < len(stack):                 # back in our code: raise there
                 stack[ours].f_trace = raise_here
                 sys.settrace(lambda *_: None)
@@ -520,7 +515,7 @@ def run(args):
     MotionMatchingError = addon.core.errors.MotionMatchingError
 
     bpy.ops.wm.read_homefile(use_empty=True)
-    Interrupt.install(MotionMatchingError, bpy.utils.system_resource('SCRIPTS'))
+    Interrupt.install(bpy.utils.system_resource('SCRIPTS'))
     scene = bpy.context.scene
     settings = scene.motion_matching
     apply_settings(settings, args)
@@ -653,8 +648,6 @@ def main(argv=None):
         if not Interrupt.requested:
             print(f"batch_bake: error: {e}", file=sys.stderr, flush=True)
             return 1
-    except Interrupt.raised:     # Ctrl-C raised in this script's own code, outside an operator
-        pass
     if Interrupt.requested:
         print("batch_bake: error: interrupted (Ctrl-C); no output was written", file=sys.stderr, flush=True)
         return 130
