@@ -16,6 +16,7 @@ import numpy as np
 from . import defaults
 from . import features as feat
 from . import gait
+from . import stride_warp
 from .errors import MotionMatchingError
 from .path import nearest_forward
 from .spring import decay_spring_damper_exact
@@ -98,6 +99,13 @@ class MatchSettings:
     # toward the path (its rate and its speed limit) is `factor` times stronger: facing a
     # target (core.marks.directed) the sidestep and backward clips drift off a straight line.
     correction_segments: tuple = ()
+    # stride_warp: the root motion of the clip playing scaled toward the speed the path asks
+    # for, and to rest at the end (core.stride_warp; foot locking plants the changed
+    # strides). 'AUTO': for a library without stopping motion (core.stride_warp.has_stops),
+    # one of locomotion takes alone (Bandai Namco's), whose few turning walks are slower than
+    # the drawn speed and which cannot stop at the end; a library that stops (the bundled
+    # ACCAD clips) keeps its drawn speeds itself and plays as captured. 'ON', 'OFF'.
+    stride_warp: str = 'AUTO'
 
 
 @dataclass
@@ -114,6 +122,7 @@ class Simulation:
     max_duration_s: float = 0.0  # the cap the bake ran under (seconds)
     end_reason: str = ""         # 'arrived', 'cap', 'walked_past_end', 'arrival_timeout' (stopped away from the end)
     search_count: int = 0
+    stride_scale: np.ndarray = None   # (T,) the root motion's stride scale per frame (core.stride_warp)
     stall_recoveries: int = 0   # forced jumps out of a stall (MatchSettings.stall_window_s)
     queries: list = field(default_factory=list)   # record=True: (normalised query, exclude ranges) per search
     futures: list = field(default_factory=list)   # record=True: one dict per future trajectory built
@@ -243,6 +252,10 @@ class Matcher:
 
         self.vel_offset = np.zeros(3)       # inertialized root velocity (x, y local m/s; turn rad/s)
         self.vel_offset_v = np.zeros(3)
+        self.warp = stride_warp.StrideWarp(self.dt)
+        self.library_stops = stride_warp.has_stops(db)
+        self.warping = settings.stride_warp == 'ON' or (settings.stride_warp == 'AUTO' and not self.library_stops)
+        self.stride_scales = []
         self.timer = self.search_frames
         self.last_tangent = path.tangent_at(self.s)
         self.last_speed = path.speed_at(self.s)
@@ -389,14 +402,27 @@ class Matcher:
 
     def _play_root_motion(self):
         """Move the root by this frame's root motion, with the velocity change of the last
-        jump smoothed out; returns the world velocity (2,) m/s."""
+        jump smoothed out and scaled by the stride warp (_stride_scale); returns the world
+        velocity (2,) m/s."""
         self.vel_offset, self.vel_offset_v = decay_spring_damper_exact(self.vel_offset, self.vel_offset_v,
                                                                        self.settings.halflife_s, self.dt)
         motion = root_motion(self.db, self.row) + self.vel_offset
+        motion = motion * self._stride_scale(float(np.linalg.norm(motion[:2])))
         velocity_world = feat.to_world(motion[:2], self.heading)
         self.position = self.position + velocity_world * self.dt
         self.heading = self.heading + motion[2] * self.dt
         return velocity_world
+
+    def _stride_scale(self, root_speed_m_s):
+        """This frame's stride scale (core.stride_warp): toward the speed the path asks for
+        now; on the final approach of a library that cannot stop, down to rest."""
+        if not self.warping:
+            scale = 1.0
+        else:
+            stopping = self.future.arrived and not self.library_stops
+            scale = self.warp.step(self.path.speed_at(self._demand_s()), root_speed_m_s, stopping)
+        self.stride_scales.append(scale)
+        return scale
 
     def _correct_toward_path(self, velocity_world):
         """Small bounded corrections toward the path (lateral) and the desired facing;
@@ -539,6 +565,7 @@ class Matcher:
         return Simulation(fps=self.fps, rows=np.array(self.rows), root_position=np.array(self.positions),
                           root_heading=np.array(self.headings), path_s=np.array(self.progress_s),
                           transitions=self.transitions, arrived=self.arrived, capped=self.capped,
-                          search_count=self.searches, max_duration_s=float(self.max_duration_s),
+                          search_count=self.searches, stride_scale=np.array(self.stride_scales),
+                          max_duration_s=float(self.max_duration_s),
                           end_reason=self.end_reason, stall_recoveries=self.recoveries, queries=self.queries,
                           futures=self.futures)

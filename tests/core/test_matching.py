@@ -106,8 +106,10 @@ def test_a_stall_at_a_sharp_corner_is_left_by_a_search_without_the_cycled_clips(
     end = p.position_at(p.length)
     # Without stall detection (a window longer than the bake) the character never gets
     # round the corner: it turns on the spot until the cap.
-    # (No repetition cost here: it alone already leaves the pivot clips, see below.)
-    never = matching.MatchSettings(max_duration_s=30.0, stall_window_s=31.0, repetition_cost=0.0)
+    # (No repetition cost here: it alone already leaves the pivot clips, see below. No
+    # stride warp: this library has no stops, and with the warp on the walk is not held
+    # at the corner until the cap.)
+    never = matching.MatchSettings(max_duration_s=30.0, stall_window_s=31.0, repetition_cost=0.0, stride_warp='OFF')
     stuck = matching.simulate(db, index, p, np.zeros(2), 0.0, settings=never)
     assert stuck.capped and stuck.stall_recoveries == 0
     assert np.linalg.norm(stuck.root_position[-1] - end) > 2.0
@@ -175,3 +177,35 @@ def test_the_automatic_cap_follows_the_path(db):
     assert sim.capped and sim.end_reason == 'cap' and sim.max_duration_s == 1.0 and len(sim.rows) == 30
     sim = matching.simulate(db, index, p, np.zeros(2), 0.0)
     assert not sim.capped and sim.max_duration_s == pytest.approx(matching.automatic_max_duration_s(p, db))
+
+
+@pytest.fixture(scope="module")
+def slow_db():
+    """Walks of 1.0 m/s only (straight and turning), none that stops: a thin library."""
+    rig = leg_rig()
+    clips = [walking_clip(rig, f"walk_{k}", 1.0, turn) for k, turn in enumerate([0.0, 0.4, -0.4])]
+    return database.build(clips, FPS, mirror=True)
+
+
+def test_the_stride_warp_keeps_the_drawn_speed_and_stops_at_the_end_without_stop_clips(slow_db):
+    """Drawn at 1.3 m/s, the library's 1.0 m/s walks play at about 0.77 of it and walk on
+    past the end; warped (core.stride_warp, AUTO for a library without stops) the root keeps
+    within the suite's 20% of the drawn speed and comes to rest at the end."""
+    db = slow_db
+    index = search.SearchIndex(db.normalised_features, db.candidate)
+    p = straight_path(10.0, speed=1.3)
+    runs = {mode: matching.simulate(db, index, p, np.zeros(2), 0.0, settings=matching.MatchSettings(stride_warp=mode))
+            for mode in ('OFF', 'AUTO')}
+    ratios = {}
+    for mode, sim in runs.items():
+        moving = (np.arange(len(sim.rows)) >= FPS) & (sim.path_s < p.length - 1.5)
+        speed = metrics.smoothed_speed(sim.root_position, FPS)[moving].mean()
+        ratios[mode] = speed / p.speed_at(sim.path_s[moving]).mean()
+    assert ratios['OFF'] < 0.8 and 0.88 < ratios['AUTO'] < 1.1, ratios
+    assert runs['OFF'].end_reason == 'walked_past_end' and np.all(runs['OFF'].stride_scale == 1.0)
+    warped = runs['AUTO']
+    assert warped.end_reason == 'arrived' and np.linalg.norm(warped.root_position[-1] - p.points[-1]) < 0.5
+    assert warped.stride_scale.max() <= 1.3 + 1e-9 and warped.stride_scale[-1] < 0.2
+    # The scale changes smoothly: the root's speed has no step (no pop); at 1 m/s a
+    # change of 0.1 a frame is 3 m/s^2, the stop's braking included.
+    assert np.max(np.abs(np.diff(warped.stride_scale))) < 0.1
