@@ -6,7 +6,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 from .core import defaults as D
-from .core.body_map import BODY_ROLES, ROLE_LABELS
+from .core.body_map import BODY_ROLES, CAPTURE_ROLE_PROPERTIES, ROLE_LABELS
 
 
 def _is_armature(_self, ob):
@@ -151,8 +151,7 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                                       description="How the last bake ended (core.matching.Simulation.end_reason)")
 
 
-ROLE_PROPERTIES = {role: "bone_" + role for role in
-                   ("hips", "left_upleg", "right_upleg", "left_foot", "right_foot", "left_toe", "right_toe")}
+ROLE_PROPERTIES = CAPTURE_ROLE_PROPERTIES     # capture role -> its Bone Roles field above
 WEIGHT_PROPERTIES = {group: "weight_" + group for group in
                      ("foot_position", "foot_velocity", "hip_velocity", "trajectory_position", "trajectory_direction")}
 

@@ -40,7 +40,7 @@ STAGES = ("prepare", "simulate", "pose", "foot_locking", "figures", "write")   #
 # Measuring the read-back motion
 
 def body_heading(heads, roles):
-    across = heads[:, roles["right_upleg"], :2] - heads[:, roles["left_upleg"], :2]
+    across = heads[:, roles["right_thigh"], :2] - heads[:, roles["left_thigh"], :2]
     return np.arctan2(across[:, 0], -across[:, 1])
 
 

@@ -158,7 +158,7 @@ def corner_sheet(addon, harness, db, target, out_dir, render_preview):
     corner = int(np.argmax(turn > 0.05)) if (turn > 0.05).any() else len(rows) // 2
     a, b = max(0, corner - 30), min(len(rows), corner + 40)
     hips = heads[:, db.roles["hips"]]
-    across = heads[:, db.roles["right_upleg"], :2] - heads[:, db.roles["left_upleg"], :2]
+    across = heads[:, db.roles["right_thigh"], :2] - heads[:, db.roles["left_thigh"], :2]
     heading = np.arctan2(across[:, 0], -across[:, 1])
     data = dict(path_points=path.points, hips=hips[a:b], heading=heading[a:b])
     start = bpy.context.scene.motion_matching.frame_start

@@ -11,7 +11,7 @@ import hashlib
 import numpy as np
 
 from ..core.errors import MotionMatchingError
-from ..core.skeleton import find_roles
+from ..core.body_map import capture_roles
 from . import armature, bake, pace, request, store
 from .target import start_state
 
@@ -144,7 +144,7 @@ def character_start(scene):
 def _character_start(ob, scene, frame, overrides):
     skeleton = armature.skeleton_of(ob)
     try:
-        roles = find_roles(skeleton.names, overrides, skeleton.parents)
+        roles = capture_roles(skeleton.names, skeleton.parents, overrides)
     except MotionMatchingError:                  # not a rig the bake can use: no marker
         return None
     names = {role: skeleton.names[i] for role, i in roles.items()}

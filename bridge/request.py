@@ -184,11 +184,11 @@ def match_settings(settings):
 
 
 def bone_map(settings):
-    """(role, bone) pairs the user set by hand in the Database panel: its bone_<role> fields
-    (properties.ROLE_PROPERTIES, read here as properties.role_overrides reads them)."""
-    from ..core.skeleton import ROLES
-    return tuple(sorted((role, getattr(settings, "bone_" + role)) for role in ROLES
-                        if getattr(settings, "bone_" + role)))
+    """(role, bone) pairs the user set by hand in the Database panel: its Bone Roles fields
+    (core.body_map.CAPTURE_ROLE_PROPERTIES, as properties.role_overrides reads them)."""
+    from ..core.body_map import CAPTURE_ROLE_PROPERTIES
+    return tuple(sorted((role, getattr(settings, prop)) for role, prop in CAPTURE_ROLE_PROPERTIES.items()
+                        if getattr(settings, prop)))
 
 
 def _action_curves(ob):

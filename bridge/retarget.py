@@ -9,7 +9,7 @@ import numpy as np
 from ..core import footlock, inertialize, quat, retarget
 from ..core.body_map import (BODY_ROLES, RIGIFY_SWITCHES, check_body_map, detect_body_map, is_rigify_rig,
                              rigify_control_skeleton)
-from ..core.skeleton import Skeleton, bone_offsets
+from ..core.skeleton import Skeleton
 from . import armature
 from .frame import frame_set
 
@@ -32,42 +32,15 @@ def reference_frame(ob):
     return int(settings.reference_frame)
 
 
-SAME_LENGTH_RTOL = 0.01       # bone offsets within this share (and 1 mm) of the capture's: the same actor
-
-
-def uses_capture_skeleton(ob, db, bone_map=None):
-    """True when the target has the database's bones with the same parents and the same
-    bone offset lengths (SAME_LENGTH_RTOL), and no bone map was set by hand (bone_map:
-    role -> bone, None: the one stored on `ob`): the plain bake keys it directly. Another
-    actor's skeleton under the same names (another capture of the same studio) is
-    retargeted, at its own proportions."""
-    if ob is None or ob.type != 'ARMATURE' or (stored_map(ob) if bone_map is None else bone_map):
-        return False
-    bones = ob.data.bones
-    for name, parent in zip(db.bone_names, db.parents):
-        bone = bones.get(name)
-        if bone is None:
-            return False
-        want = db.bone_names[parent] if parent >= 0 else None
-        if (bone.parent.name if bone.parent else None) != want and parent >= 0:
-            return False
-    heads = np.array([bones[name].head_local for name in db.bone_names])
-    parents = np.asarray(db.parents)
-    offsets = np.linalg.norm(heads - heads[np.maximum(parents, 0)], axis=1)[parents >= 0]
-    capture = np.linalg.norm(bone_offsets(source_skeleton(db)), axis=1)[parents >= 0]
-    return bool(np.allclose(offsets, capture, rtol=SAME_LENGTH_RTOL, atol=1e-3))
-
-
 def source_skeleton(db):
+    """The database's skeleton (core.skeleton.Skeleton, its rest in metres)."""
     return Skeleton(list(db.bone_names), np.asarray(db.parents), np.asarray(db.rest), None)
 
 
 def source_index(db):
-    """role -> bone index of the database's skeleton (its roles, the rest by name)."""
+    """role -> bone index of the database's skeleton (its capture roles, the rest detected)."""
     names = list(db.bone_names)
-    known = {"hips": "hips", "left_thigh": "left_upleg", "right_thigh": "right_upleg", "left_foot": "left_foot",
-             "right_foot": "right_foot", "left_toe": "left_toe", "right_toe": "right_toe"}
-    overrides = {role: names[db.roles[r]] for role, r in known.items() if r in db.roles}
+    overrides = {role: names[bone] for role, bone in db.roles.items()}
     body = detect_body_map(names, db.parents, overrides)
     return check_body_map(body, names, db.parents, db.rest, "the motion database's skeleton")
 
@@ -122,9 +95,7 @@ def retargeter(ob, db, scene, bone_map=None, frame=None, world=None):
 def start_roles(r):
     """role -> target bone name for bridge.target.start_state (hips, upper legs, feet)."""
     names, idx = r.target.skeleton.names, r.target.index
-    return {"hips": names[idx["hips"]], "left_upleg": names[idx["left_thigh"]],
-            "right_upleg": names[idx["right_thigh"]], "left_foot": names[idx["left_foot"]],
-            "right_foot": names[idx["right_foot"]]}
+    return {role: names[idx[role]] for role in ("hips", "left_thigh", "right_thigh", "left_foot", "right_foot")}
 
 
 def keyed_names(r):

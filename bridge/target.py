@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The rig a bake keys, as one of two strategies with one interface (`target_for`):
 
-    CaptureTarget     a rig with the capture's own skeleton (bridge.retarget.
-                      uses_capture_skeleton), keyed directly; at a uniform object scale k
+    CaptureTarget     a rig with the capture's own skeleton (uses_capture_skeleton),
+                      keyed directly; at a uniform object scale k
                       it is matched at the capture's size and scaled back.
     RetargetedTarget  any other humanoid, through its bone map (bridge.retarget,
                       core.retarget.Retargeter): matched on the capture skeleton at the
@@ -22,7 +22,7 @@ from ..core import features as feat
 from ..core import fk, footlock, inertialize, output, quat
 from ..core.errors import MotionMatchingError
 from ..core.retarget import about_start, object_scale, scaled_about
-from ..core.skeleton import Skeleton
+from ..core.skeleton import Skeleton, skeleton_difference
 from . import armature, retarget
 
 
@@ -36,9 +36,25 @@ def target_for(ob, db, scene, fps, world, bone_map=None, reference_frame=None):
     skeleton and no bone map set (bone_map: role -> bone, None: the one stored on `ob`),
     else a RetargetedTarget (reference_frame: its reference pose's frame, None for the
     rest pose; read from `ob` when bone_map is None)."""
-    if ob.type == 'ARMATURE' and not retarget.uses_capture_skeleton(ob, db, bone_map):
+    if ob.type == 'ARMATURE' and not uses_capture_skeleton(ob, db, bone_map):
         return RetargetedTarget(ob, db, scene, fps, world, bone_map, reference_frame)
     return CaptureTarget(ob, db, scene, fps, world)
+
+
+def uses_capture_skeleton(ob, db, bone_map=None):
+    """True when armature `ob` has the database's skeleton (its bones, parents and bone
+    lengths: core.skeleton.skeleton_difference with rest=False, within
+    SAME_BONE_TOLERANCE_M) and no bone map was set by hand (bone_map: role -> bone, None:
+    the one stored on `ob`): the plain bake keys it directly. Another actor's skeleton
+    under the same names (another capture of the same studio) is retargeted, at its own
+    proportions."""
+    if ob is None or ob.type != 'ARMATURE' or (retarget.stored_map(ob) if bone_map is None else bone_map):
+        return False
+    try:
+        bones = target_skeleton(ob, db)
+    except TargetError:
+        return False
+    return skeleton_difference(retarget.source_skeleton(db), bones, rest=False) is None
 
 
 def start_roles(ob, db, scene):
@@ -61,7 +77,7 @@ def start_state(ob, scene, frame, roles, fps=None, in_draw=False):
     frames per second, for the velocities of a rig animated before `frame` (None: left 0)."""
     world, names = armature.world_heads_at(ob, scene, frame, in_draw)
     j = {role: world[names.index(bone)][None] for role, bone in roles.items()}
-    root_xy, heading = feat.root_frame(j["hips"], j["left_upleg"], j["right_upleg"])
+    root_xy, heading = feat.root_frame(j["hips"], j["left_thigh"], j["right_thigh"])
     origin = np.array([root_xy[0, 0], root_xy[0, 1], 0.0])
     pose = np.zeros(15)
     if "left_foot" in j and "right_foot" in j:
@@ -117,8 +133,8 @@ class CaptureTarget:
         index = [clip.skeleton.names.index(n) for n in self.db.bone_names]
         grot, gpos = grot[:, index], gpos[:, index]
         roles = self.db.roles
-        root_xy, heading = feat.root_frame(gpos[:, roles["hips"]], gpos[:, roles["left_upleg"]],
-                                           gpos[:, roles["right_upleg"]])
+        root_xy, heading = feat.root_frame(gpos[:, roles["hips"]], gpos[:, roles["left_thigh"]],
+                                           gpos[:, roles["right_thigh"]])
         unyaw = quat.inv(quat.from_angle_z(heading))
         g = quat.mul(unyaw[:, None], grot)
         origin = np.concatenate([root_xy, np.zeros((2, 1))], axis=1)

@@ -372,8 +372,8 @@ def posed_positions(header, rows=None):
 class Stature:
     """How a BVH skeleton stands, in file units, from its posed motion (`stature`)."""
     up_axis: int               # 1: Y up (the BVH convention), 2: Z up
-    hips: int                  # joint index of the hips role (core.skeleton.find_roles), or -1
-    legs: bool                 # upper legs and feet found by name (core.skeleton.find_role)
+    hips: int                  # joint index of the hips role (core.body_map.detect_body_map), or -1
+    legs: bool                 # upper legs and feet found (core.body_map.detect_body_map)
     hip_height: float          # the hips above the lowest toe or foot joint (median over the samples); 0 without
     height: float              # the whole skeleton's height, lowest to highest joint or end site (median)
     below_hips: float          # how far the lowest joint or end site hangs below the hips (median)
@@ -384,15 +384,14 @@ def stature(header):
     feet along, or its body is longest along), its hips and legs by name, its hip height
     and standing height, read from the posed motion (not the rest pose, which may hold the
     limbs along another axis, and whose root may be a joint on the floor)."""
-    from . import skeleton
+    from . import body_map
     names, parents = list(header.joint_names), np.asarray(header.parents)
     pos, ends = posed_positions(header)
     everything = np.concatenate([pos, ends], axis=1)
-    roles = {role: skeleton.find_role(names, role) for role in skeleton.ROLES}
-    legs = all(roles[r] is not None for r in ("left_upleg", "right_upleg", "left_foot", "right_foot"))
+    found = body_map.detect_body_map(names, parents)       # the hips: where the legs meet, if not by name
+    roles = {role: names.index(found[role]) if role in found else None for role in body_map.CAPTURE_ROLES}
+    legs = all(roles[r] is not None for r in ("left_thigh", "right_thigh", "left_foot", "right_foot"))
     hips = roles["hips"]
-    if hips is None and legs:
-        hips = skeleton.common_ancestor(parents, roles["left_upleg"], roles["right_upleg"])
     feet = [roles[r] for r in ("left_foot", "right_foot", "left_toe", "right_toe") if roles[r] is not None]
     if hips is not None and legs:
         up_vector = np.mean(pos[:, hips] - pos[:, feet].mean(axis=1), axis=0)

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import fk
-from .skeleton import Skeleton, SkeletonError, find_role, find_roles
+from .body_map import capture_roles, detect_body_map
+from .skeleton import Skeleton, SkeletonError
 
 
 @dataclass
@@ -33,15 +34,16 @@ class ClipData:
 
 
 def hips_bone(skeleton, role_overrides=None):
-    """Index of the bone playing the hips role (core.skeleton.find_roles, the user's
+    """Index of the bone playing the hips role (core.body_map.capture_roles, the user's
     overrides first), or None when the skeleton has none."""
     override = (role_overrides or {}).get("hips")
     if override:
         return skeleton.names.index(override) if override in skeleton.names else None
     try:
-        return find_roles(skeleton.names, role_overrides, skeleton.parents)["hips"]
-    except SkeletonError:      # another role is missing: the build says which; the hips by name here
-        return find_role(skeleton.names, "hips")
+        return capture_roles(skeleton.names, skeleton.parents, role_overrides)["hips"]
+    except SkeletonError:      # another role is missing: the build says which; the hips as detected here
+        hips = detect_body_map(skeleton.names, skeleton.parents).get("hips")
+        return None if hips is None else skeleton.names.index(hips)
 
 
 def body_rooted(clip, role_overrides=None):

@@ -8,7 +8,7 @@ import numpy as np
 
 from . import fk, quat
 from .errors import MotionMatchingError
-from .skeleton import check_same_skeleton, common_ancestor
+from .skeleton import common_ancestor, skeleton_difference
 
 MIN_CLIP_DURATION_S = 1.0
 
@@ -145,10 +145,10 @@ def check_durations(clips):
 
 def check_one_skeleton(clips):
     """Raise DatabaseError naming the first clip whose skeleton is not the first clip's
-    (core.skeleton.check_same_skeleton: the same capture's with bones changed)."""
+    (core.skeleton.skeleton_difference: the same capture's with bones changed)."""
     reference = clips[0].skeleton
     for clip in clips:
-        reason = check_same_skeleton(reference, clip.skeleton)
+        reason = skeleton_difference(reference, clip.skeleton)
         if reason:
             raise DatabaseError(f"Clip '{clip.name}' has another skeleton than '{clips[0].name}' ({reason}), the "
                                 f"same capture's with bones changed; restore the clip, or build one database per "
@@ -204,7 +204,7 @@ def _moving_bone(clip, legs):
     names, parents = clip.skeleton.names, np.asarray(clip.skeleton.parents)
     if not all(leg in names for leg in legs):
         return None
-    lowest = common_ancestor(parents, *(names.index(leg) for leg in legs))
+    lowest = common_ancestor(parents, [names.index(leg) for leg in legs])
     chain = []
     while lowest is not None and lowest >= 0:
         chain.insert(0, lowest)
@@ -226,7 +226,7 @@ def no_root_motion_message(still, sources, roles, reference, role_overrides=None
             f"{STILL_TRAVEL_M_S:g} m/s in {_shown(still)}, so the database would hold no locomotion")
     by_name = {c.name: c for c in sources}
     moving = _moving_bone(by_name.get(still[0][0], sources[0]),
-                          [reference.names[roles[side]] for side in ("left_upleg", "right_upleg")])
+                          [reference.names[roles[side]] for side in ("left_thigh", "right_thigh")])
     if moving is not None and moving[0] != hips:
         return (f"{text}. Bone '{moving[0]}' moves ({moving[1]:.2f} m/s): if it is the body's, set Bone Roles > "
                 f"Hips to '{moving[0]}'{' (it is set to ' + repr(hips) + ')' if (role_overrides or {}).get('hips') else ''}")

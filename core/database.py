@@ -15,10 +15,10 @@ from . import fk, gait, quat
 from .clip import body_rooted, in_world
 from .clip_checks import (DatabaseError, check_clip_motion, check_durations, check_one_skeleton, check_total_size,
                           check_travels)
+from .body_map import capture_roles
 from .mirror import local_reflections, mirror_pose
 from .reference_skeleton import on_reference_skeleton
 from .sampling import resample_channels
-from .skeleton import find_roles
 
 # Foot contact labels: the toe joint within this height of the clip's floor and slower than this.
 CONTACT_HEIGHT_M = 0.06    # toe joint height above the clip's floor
@@ -103,8 +103,8 @@ def _clip_rows(skeleton, roles, rotations, root_location, matrix_world, fps, loc
     grot, gpos = fk.forward(skeleton, rotations, root_location, local_rest)
     grot, gpos = fk.to_world(matrix_world, grot, gpos)
     j = {r: gpos[:, i] for r, i in roles.items()}
-    features = feat.clip_features(j["hips"], j["left_upleg"], j["right_upleg"], j["left_foot"], j["right_foot"], fps)
-    root_xy, heading = feat.root_frame(j["hips"], j["left_upleg"], j["right_upleg"])
+    features = feat.clip_features(j["hips"], j["left_thigh"], j["right_thigh"], j["left_foot"], j["right_foot"], fps)
+    root_xy, heading = feat.root_frame(j["hips"], j["left_thigh"], j["right_thigh"])
     frames = len(rotations)
     step = np.diff(root_xy, axis=0, append=root_xy[-1:] + (root_xy[-1:] - root_xy[-2:-1]))
     turn = feat.wrap_angle(np.diff(heading, append=2 * heading[-1] - heading[-2]))
@@ -160,7 +160,7 @@ def _build(clips, fps, mirror, weights, role_overrides, progress):
     check_durations(clips)
     check_one_skeleton(clips)
     try:
-        roles = find_roles(reference.names, role_overrides, reference.parents)
+        roles = capture_roles(reference.names, reference.parents, role_overrides)
     except ValueError as e:
         raise DatabaseError(f"Clip '{clips[0].name}': {e}") from e
     parts, names, mirrored, source_fps, tags = _clip_parts(clips, fps, mirror, roles, progress)

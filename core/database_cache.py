@@ -13,9 +13,9 @@ from . import defaults
 from . import features as feat
 from . import gait, npz
 from .database import Database
-from .skeleton import ROLES
+from .body_map import CAPTURE_ROLES
 
-FORMAT_VERSION = 10
+FORMAT_VERSION = 11
 
 
 def content_key(clips, fps, mirror, weights=None, role_overrides=None):
@@ -122,7 +122,7 @@ def _check_consistent(db):
         raise CacheError("a scale or frame rate is not positive")
     if not all(-1 <= p < i for i, p in enumerate(db.parents)):
         raise CacheError("a bone's parent index is out of range")
-    if not set(ROLES) <= set(db.roles) or not all(0 <= b < bones for b in db.roles.values()):
+    if not set(CAPTURE_ROLES) <= set(db.roles) or not all(0 <= b < bones for b in db.roles.values()):
         raise CacheError(f"the bone roles {db.roles} do not index its {bones} bones")
     starts = db.clip_starts
     if starts[0] != 0 or starts[-1] != n or np.any(np.diff(starts) <= 0):

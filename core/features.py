@@ -44,9 +44,9 @@ def future_frames(fps):
     return tuple(int(round(t * fps)) for t in FUTURE_TIMES_S)
 
 
-def root_frame(hips, left_upleg, right_upleg):
+def root_frame(hips, left_thigh, right_thigh):
     """Root ground positions (F, 2) and headings (F,) from world joint positions (F, 3)."""
-    across = right_upleg[:, :2] - left_upleg[:, :2]
+    across = right_thigh[:, :2] - left_thigh[:, :2]
     # forward = up x across
     heading = np.arctan2(across[:, 0], -across[:, 1])
     return hips[:, :2].copy(), heading
@@ -81,14 +81,14 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def clip_features(hips, left_upleg, right_upleg, left_foot, right_foot, fps):
+def clip_features(hips, left_thigh, right_thigh, left_foot, right_foot, fps):
     """Features (F, 27) of one clip from world joint positions (F, 3) at `fps`.
 
     Future samples past the clip's end repeat its last frame; such frames must not be
     candidates (see `candidate_mask`).
     """
     frames = len(hips)
-    root_xy, heading = root_frame(hips, left_upleg, right_upleg)
+    root_xy, heading = root_frame(hips, left_thigh, right_thigh)
     origin = np.concatenate([root_xy, np.zeros((frames, 1))], axis=1)
     out = np.empty((frames, FEATURE_SIZE))
     out[:, LEFT_FOOT_POSITION] = to_local3(left_foot - origin, heading)

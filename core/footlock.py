@@ -52,7 +52,7 @@ class FootLockSettings:
 
 def leg_chain(skeleton, roles, side):
     """(upleg, knee, foot, toe) bone indices of one leg, or None when the chain is not direct."""
-    upleg, foot, toe = roles[f"{side}_upleg"], roles[f"{side}_foot"], roles[f"{side}_toe"]
+    upleg, foot, toe = roles[f"{side}_thigh"], roles[f"{side}_foot"], roles[f"{side}_toe"]
     knee = skeleton.parents[foot]
     if knee < 0 or skeleton.parents[knee] != upleg:
         return None

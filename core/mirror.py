@@ -17,9 +17,9 @@ def mirror_plane(skeleton, roles, global_pos=None):
     global_pos (F, B, 3). Any vertical plane mirrors the motion the same up to a turn about
     the vertical, which the root-relative features and root motion do not see."""
     heads = skeleton.rest[:, :3, 3]
-    lateral = heads[roles["left_upleg"]] - heads[roles["right_upleg"]]
+    lateral = heads[roles["left_thigh"]] - heads[roles["right_thigh"]]
     if np.linalg.norm(lateral[:2]) < 0.5 * np.linalg.norm(lateral) and global_pos is not None:
-        lateral = global_pos[0, roles["left_upleg"]] - global_pos[0, roles["right_upleg"]]
+        lateral = global_pos[0, roles["left_thigh"]] - global_pos[0, roles["right_thigh"]]
     lateral = np.array(lateral, dtype=np.float64)
     lateral[2] = 0.0
     if np.linalg.norm(lateral) < 1e-9:
@@ -64,8 +64,8 @@ def local_reflections(skeleton, roles, global_rot, global_pos):
     (F, B, 3)), M being each frame's own sagittal plane: the roll convention of the rig,
     read from motion rather than from a rest pose that a capture may leave asymmetric."""
     partner = mirror_indices(skeleton.names)
-    _, heading = feat.root_frame(global_pos[:, roles["hips"]], global_pos[:, roles["left_upleg"]],
-                                 global_pos[:, roles["right_upleg"]])
+    _, heading = feat.root_frame(global_pos[:, roles["hips"]], global_pos[:, roles["left_thigh"]],
+                                 global_pos[:, roles["right_thigh"]])
     unyaw = quat.to_matrix(quat.from_angle_z(-heading))[:, None]
     g = unyaw @ quat.to_matrix(global_rot)          # root-relative: forward +x, left +y
     sagittal = np.diag([1.0, -1.0, 1.0])

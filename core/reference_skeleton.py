@@ -10,15 +10,15 @@ from . import features as feat
 from . import body_map, fk, gait, quat, rest_conversion, retarget
 from .clip import ClipData
 from .clip_checks import DatabaseError
-from .skeleton import bone_offsets, check_same_skeleton
+from .skeleton import skeleton_difference
 
 
 def _on_reference(clip, first):
     """`clip` on the first clip's skeleton when the two differ only in rest orientations
-    (core.rest_conversion.differs_only_in_rest: each clip exported to FBX on its own), converted
-    by core.rest_conversion.to_reference_skeleton; otherwise `clip` itself."""
-    if clip is first or check_same_skeleton(first.skeleton, clip.skeleton) is None or \
-            not rest_conversion.differs_only_in_rest(first.skeleton, clip.skeleton):
+    (core.skeleton.skeleton_difference with rest=False: each clip exported to FBX on its own),
+    converted by core.rest_conversion.to_reference_skeleton; otherwise `clip` itself."""
+    if clip is first or skeleton_difference(first.skeleton, clip.skeleton) is None or \
+            skeleton_difference(first.skeleton, clip.skeleton, rest=False) is not None:
         return clip
     rotations, location = rest_conversion.to_reference_skeleton(clip.skeleton, clip.matrix_world, clip.rotations,
                                                          clip.root_location, first.skeleton, first.matrix_world)
@@ -35,12 +35,6 @@ def same_library(reference, other):
     skeleton with bones deleted or added (a clip edited by hand), not another library's."""
     a, b = set(reference.names), set(other.names)
     return a <= b or b <= a
-
-
-def skeleton_key(skeleton):
-    """What tells skeletons apart (names, hierarchy, bone offsets to 0.1 mm)."""
-    return tuple(skeleton.names), tuple(np.asarray(skeleton.parents).tolist()), \
-        tuple(np.round(bone_offsets(skeleton), 4).ravel().tolist())
 
 
 def body_index(skeleton, name):
@@ -106,13 +100,19 @@ def retargeted(clips, reference_clips):
 
 
 def other_libraries(clips):
-    """{skeleton_key: [clip indices]} of the clips on another library's skeleton than the
-    first clip's (not the same one with bones deleted or added: same_library)."""
+    """[[clip indices] per skeleton] of the clips on another library's skeleton than the
+    first clip's (not the same one with bones deleted or added: same_library), each group
+    of one skeleton (core.skeleton.skeleton_difference)."""
     reference = clips[0].skeleton
-    groups = {}
+    groups = []
     for k, clip in enumerate(clips):
-        if check_same_skeleton(reference, clip.skeleton) is not None and not same_library(reference, clip.skeleton):
-            groups.setdefault(skeleton_key(clip.skeleton), []).append(k)
+        if skeleton_difference(reference, clip.skeleton) is None or same_library(reference, clip.skeleton):
+            continue
+        group = next((g for g in groups if skeleton_difference(clips[g[0]].skeleton, clip.skeleton) is None), None)
+        if group is None:
+            groups.append([k])
+        else:
+            group.append(k)
     return groups
 
 
@@ -127,9 +127,9 @@ def on_reference_skeleton(clips):
     groups = other_libraries(clips)
     if not groups:
         return clips
-    reference_clips = [c for c in clips if check_same_skeleton(reference, c.skeleton) is None]
+    reference_clips = [c for c in clips if skeleton_difference(reference, c.skeleton) is None]
     out = list(clips)
-    for members in groups.values():
+    for members in groups:
         for k, clip in zip(members, retargeted([clips[k] for k in members], reference_clips)):
             out[k] = clip
     return out

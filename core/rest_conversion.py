@@ -9,16 +9,6 @@ import numpy as np
 from . import fk, ik, quat
 from .body_map import MIN_BONE_M
 from .retarget import global_pose
-from .skeleton import bone_offsets
-
-
-def differs_only_in_rest(reference, other, tolerance_m=1e-3):
-    """True when skeleton `other` has `reference`'s bones, hierarchy and bone offset lengths
-    but other rest orientations (each clip of one capture exported to FBX on its own)."""
-    if list(reference.names) != list(other.names) or not np.array_equal(reference.parents, other.parents):
-        return False
-    lengths = np.linalg.norm(bone_offsets(reference), axis=-1), np.linalg.norm(bone_offsets(other), axis=-1)
-    return bool(np.all(np.abs(lengths[0] - lengths[1]) <= tolerance_m))
 
 
 def twist_about(q, axis):
@@ -66,7 +56,7 @@ def to_reference_skeleton(source, source_world, rotations, root_location, refere
     matrix reference_world) that put every bone where the motion (rotations, root_location
     on `source`, whose armature has matrix source_world) puts it: the same machinery as
     Retargeter, bone for bone (both skeletons share bones and hierarchy, rest poses differ:
-    differs_only_in_rest). Each bone follows its source's rotation away from the rest
+    core.skeleton.skeleton_difference with rest=False). Each bone follows its source's rotation away from the rest
     pose, turned so that its rest direction is the source's."""
     s_grot, s_gpos = fk.to_world(source_world, *fk.forward(source, rotations, root_location))
     s_rest_rot, s_rest_pos = fk.to_world(source_world, *global_pose(source))

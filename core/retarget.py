@@ -219,7 +219,7 @@ class Retargeter:
         self.reduced_roles = {"hips": 0}
         for side in SIDES:
             foot = where[tgt[f"{side}_foot"]]
-            self.reduced_roles.update({f"{side}_upleg": where[tgt[f"{side}_thigh"]], f"{side}_foot": foot,
+            self.reduced_roles.update({f"{side}_thigh": where[tgt[f"{side}_thigh"]], f"{side}_foot": foot,
                                        f"{side}_toe": where.get(tgt.get(f"{side}_toe"), foot)})
         # Pelvis centres (between the thighs) relative to the hips head, in reference.
         self.source_pelvis = 0.5 * (s_pos[src["left_thigh"]] + s_pos[src["right_thigh"]]) - s_pos[src["hips"]]

@@ -1,4 +1,4 @@
-"""Skeletons as arrays, and the bone roles motion matching needs, found by name.
+"""Skeletons as arrays: the hierarchy, left/right partners, and whether two skeletons are one.
 
 A skeleton is its bone names, parent indices (parents before children) and rest matrices
 (4x4, armature space, Blender's `bone.matrix_local`).
@@ -11,22 +11,10 @@ import numpy as np
 
 from .errors import MotionMatchingError
 
-ROLES = ("hips", "left_upleg", "right_upleg", "left_foot", "right_foot", "left_toe", "right_toe")
-
-# Names tried per role, in order; compared after normalise_name(). {side} is 'left'/'right'
-# or 'l'/'r'. Covers ACCAD/CMU BVH, Mixamo (mixamorig:, mixamorig1:, ...), Rigify (DEF-/ORG-,
-# .L/.R), Unreal mannequin (pelvis, thigh_l, calf_l, foot_l, ball_l), Bandai Namco
-# (UpperLeg_L, LowerLeg_L, Foot_L, Toes_L), Hip_L/Knee_L/Ankle_L and LeftAnkle/LeftToe styles.
-ROLE_PATTERNS = {
-    "hips": ["hips", "hip", "pelvis", "root", "spine", "torso"],
-    "upleg": ["{side}upleg", "{side}thigh", "{side}upperleg", "{side}hip", "thigh{side}", "upperleg{side}",
-              "upleg{side}", "{side}femur", "femur{side}", "{side}leg", "leg{side}", "hip{side}"],
-    "foot": ["{side}foot", "foot{side}", "{side}ankle", "ankle{side}", "{side}heel", "shin{side}foot"],
-    "toe": ["{side}toebase", "{side}toe", "toe{side}", "{side}toes", "toes{side}", "{side}ball", "ball{side}",
-            "toebase{side}", "{side}footend", "{side}toe0", "toe0{side}"],
-}
-SIDE_WORDS = {"left": ("left", "l"), "right": ("right", "r")}
-_PREFIXES = re.compile(r"^(mixamorig\d*[:_]|def[-_]|org[-_]|mch[-_]|bip\d*[ _]|b_|c_|j_|jnt_|bn_)", re.I)
+# Two skeletons are the same (skeleton_difference) when every bone offset, the rest head
+# from its parent's, differs by at most this many metres: float noise of an export and
+# re-import is far under it, and the same bone of another actor is centimetres off.
+SAME_BONE_TOLERANCE_M = 1e-3
 
 
 class SkeletonError(MotionMatchingError):
@@ -69,76 +57,23 @@ class Skeleton:
         return global_pos + quat.mul_vec(global_rot, offset)
 
 
-def normalise_name(name):
-    """Lower case without rig prefixes, separators or the '.001' Blender suffix."""
-    name = _PREFIXES.sub("", name.strip())
-    name = re.sub(r"\.\d{3}$", "", name)
-    side = re.search(r"[._ -]([lr])$", name, re.I)  # .L / _l / -R suffix -> trailing 'l'/'r'
-    base = re.sub(r"[^a-z0-9]", "", name.lower())
-    if side:
-        base = re.sub(r"[^a-z0-9]", "", name[:side.start()].lower()) + side.group(1).lower()
-    return base
+def ancestors(parents, bone):
+    """[bone, its parent, ..., its root] (parents (B,) int, -1 for roots)."""
+    out = []
+    while bone >= 0:
+        out.append(int(bone))
+        bone = parents[bone]
+    return out
 
 
-def _candidates(role):
-    if role == "hips":
-        return ROLE_PATTERNS["hips"]
-    side, kind = role.split("_")
-    return [p.format(side=s) for p in ROLE_PATTERNS[kind] for s in SIDE_WORDS[side]]
-
-
-def find_role(names, role, normalised=None):
-    """Index of the bone of `names` that plays `role` (a ROLES name) by its name, or None."""
-    norm = normalised if normalised is not None else [normalise_name(n) for n in names]
-    return next((norm.index(c) for c in _candidates(role) if c in norm), None)
-
-
-def common_ancestor(parents, a, b):
-    """The nearest bone that is `a` or an ancestor of it and also `b` or an ancestor of `b`
-    (parents (B,) int, -1 for roots), or None when they share none."""
-    above = set()
-    while a >= 0:
-        above.add(int(a))
-        a = parents[a]
-    while b >= 0:
-        if int(b) in above:
-            return int(b)
-        b = parents[b]
-    return None
-
-
-def find_roles(names, overrides=None, parents=None):
-    """Map each role in ROLES to a bone index. Raises SkeletonError naming the missing role.
-
-    `overrides` maps role -> bone name and wins over detection. With `parents`, the hips
-    fall back, when no name matches, to the bone both upper legs hang from (their nearest
-    common ancestor), else to the root bone.
-    """
-    overrides = overrides or {}
-    norm = [normalise_name(n) for n in names]
-    roles, missing = {}, []
-    for role in ROLES:
-        if overrides.get(role):
-            if overrides[role] not in names:
-                raise SkeletonError(f"Bone '{overrides[role]}' given for role '{role}' is not in the armature")
-            roles[role] = names.index(overrides[role])
-            continue
-        found = find_role(names, role, norm)
-        if found is None:
-            missing.append((role, _candidates(role)))
-        else:
-            roles[role] = found
-    if "hips" not in roles and parents is not None and len(parents):
-        parents = np.asarray(parents)
-        legs = (roles.get("left_upleg"), roles.get("right_upleg"))
-        found = common_ancestor(parents, *legs) if None not in legs else None
-        roles["hips"] = found if found is not None else int(np.flatnonzero(parents < 0)[0])
-        missing = [m for m in missing if m[0] != "hips"]
-    if missing:
-        role, tried = missing[0]
-        raise SkeletonError(f"No bone for role '{role}' (tried names like {', '.join(tried[:6])}); "
-                            f"rename the bone or set the role by hand")
-    return roles
+def common_ancestor(parents, bones):
+    """The lowest bone that is each of `bones` (indices) or an ancestor of each (parents
+    (B,) int, -1 for roots); None when they share none."""
+    shared = ancestors(parents, bones[0])
+    for b in bones[1:]:
+        up = set(ancestors(parents, b))
+        shared = [i for i in shared if i in up]
+    return shared[0] if shared else None
 
 
 def mirror_name(name):
@@ -166,8 +101,14 @@ def mirror_indices(names):
     return np.array([lookup.get(mirror_name(n), i) for i, n in enumerate(names)])
 
 
-def check_same_skeleton(reference, other, tolerance_m=1e-3):
-    """None when `other` has the bones, hierarchy and bone offsets of `reference`, else a reason."""
+def skeleton_difference(reference, other, rest=True):
+    """None when skeleton `other` is `reference`'s, else why not (a phrase for a message).
+
+    The same skeleton: the same bone names in the same order, the same parents, and every
+    bone offset (bone_offsets: rest head from its parent's head) of the same length within
+    SAME_BONE_TOLERANCE_M; with rest=True also in the same direction (the offset vectors
+    within it), so the two rests are one. rest=False asks for the same bones with maybe
+    other rest orientations (an armature exported in other axes)."""
     if list(reference.names) != list(other.names):
         missing = sorted(set(reference.names) - set(other.names))
         extra = sorted(set(other.names) - set(reference.names))
@@ -179,11 +120,15 @@ def check_same_skeleton(reference, other, tolerance_m=1e-3):
         return "; ".join(detail) or "bones in another order"
     if not np.array_equal(reference.parents, other.parents):
         return "a different bone hierarchy"
-    ref_off = bone_offsets(reference)
-    off = bone_offsets(other)
-    worst = int(np.argmax(np.linalg.norm(ref_off - off, axis=-1)))
-    if np.linalg.norm(ref_off[worst] - off[worst]) > tolerance_m:
-        return f"bone '{other.names[worst]}' has another length or direction"
+    ref_off, off = bone_offsets(reference), bone_offsets(other)
+    if rest:
+        error = np.linalg.norm(ref_off - off, axis=-1)
+    else:
+        error = np.abs(np.linalg.norm(ref_off, axis=-1) - np.linalg.norm(off, axis=-1))
+    worst = int(np.argmax(error))
+    if error[worst] > SAME_BONE_TOLERANCE_M:
+        return f"bone '{other.names[worst]}' has another length or direction" if rest else \
+            f"bone '{other.names[worst]}' has another length"
     return None
 
 

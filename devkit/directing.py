@@ -35,7 +35,7 @@ def operator_bake(addon, harness, db, target):
     """(hips (T, 2), heading (T,) read back at the scene rate, BakeResult); the target's action restored."""
     heads, result = harness.baked_and_read(addon, target, db.bone_names)
     i = db.roles
-    across = heads[:, i["right_upleg"], :2] - heads[:, i["left_upleg"], :2]
+    across = heads[:, i["right_thigh"], :2] - heads[:, i["left_thigh"], :2]
     return heads[:, i["hips"], :2], np.arctan2(across[:, 0], -across[:, 1]), result
 
 

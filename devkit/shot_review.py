@@ -41,7 +41,7 @@ def knee_angles_deg(heads, roles, knees):
     knees: (left knee index, right knee index)."""
     out = []
     for side, knee in zip(("left", "right"), knees):
-        a = heads[:, roles[f"{side}_upleg"]] - heads[:, knee]
+        a = heads[:, roles[f"{side}_thigh"]] - heads[:, knee]
         b = heads[:, roles[f"{side}_foot"]] - heads[:, knee]
         cos = np.sum(a * b, -1) / np.maximum(np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1), 1e-12)
         out.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
@@ -92,7 +92,7 @@ def standing_height(tips, hips, fps):
 
 def local_pose(heads, roles):
     """(T, B, 3) joints relative to the hips in the hips' heading frame."""
-    across = heads[:, roles["right_upleg"], :2] - heads[:, roles["left_upleg"], :2]
+    across = heads[:, roles["right_thigh"], :2] - heads[:, roles["left_thigh"], :2]
     heading = np.arctan2(across[:, 0], -across[:, 1])
     c, s = np.cos(-heading), np.sin(-heading)
     rel = heads - heads[:, roles["hips"]][:, None]
@@ -229,7 +229,7 @@ def reach_limited_frames(heads, roles, knees, margin_m, tolerance_m=1e-4):
     limit (thigh + shin - margin_m): the knee held at the IK's clamp."""
     count = 0
     for side, knee in zip(("left", "right"), knees):
-        up, foot = heads[:, roles[f"{side}_upleg"]], heads[:, roles[f"{side}_foot"]]
+        up, foot = heads[:, roles[f"{side}_thigh"]], heads[:, roles[f"{side}_foot"]]
         l1 = np.linalg.norm(heads[:, knee] - up, axis=-1)
         l2 = np.linalg.norm(foot - heads[:, knee], axis=-1)
         reach = np.linalg.norm(foot - up, axis=-1)

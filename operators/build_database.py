@@ -44,7 +44,7 @@ def rooted_note(clips):
     if rooted is not None:
         note += (f"; root motion from the hips bone '{rooted.skeleton.names[0]}', not the armature's root "
                  f"'{rooted.source_root}'")
-    others = [k for members in reference_skeleton.other_libraries(clips).values() for k in members] if clips else []
+    others = [k for members in reference_skeleton.other_libraries(clips) for k in members] if clips else []
     if others:
         note += (f"; {len(others)} clip(s) of another skeleton ('{clips[others[0]].name}'...) retargeted onto "
                  f"the skeleton of '{clips[0].name}'")

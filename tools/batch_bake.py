@@ -623,7 +623,7 @@ def render_result_preview(addon, scene, target, folder, final_folder):
     result = addon.bridge.bake.result_for(settings.result_action)
     db = addon.bridge.store.get(settings.database_key)
     roles = addon.bridge.target.start_roles(target, db, scene)
-    names = [roles[r] for r in ("hips", "left_upleg", "right_upleg")]
+    names = [roles[r] for r in ("hips", "left_thigh", "right_thigh")]
     heads, _ = harness.read_back(target, result.action, names, [])
     across = heads[:, 2, :2] - heads[:, 1, :2]
     data = {"hips": heads[:, 0].tolist(), "heading": np.arctan2(across[:, 0], -across[:, 1]).tolist(),

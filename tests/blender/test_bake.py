@@ -39,7 +39,7 @@ def read_back(ob, action, db):
     toes = [names[db.roles[side]] for side in ("left_toe", "right_toe")]
     heads, tips = harness.read_back(ob, action, names, toes)
     i = db.roles
-    across = heads[:, i["right_upleg"], :2] - heads[:, i["left_upleg"], :2]
+    across = heads[:, i["right_thigh"], :2] - heads[:, i["left_thigh"], :2]
     heading = np.arctan2(across[:, 0], -across[:, 1])
     return heads[:, i["hips"]], tips, heads, heading
 

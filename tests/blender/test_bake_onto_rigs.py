@@ -352,7 +352,7 @@ def test_another_actor_under_the_capture_bone_names_is_retargeted_at_its_own_siz
         for bone in ob.data.edit_bones:
             bone.head, bone.tail = bone.head * k, bone.tail * k
         bpy.ops.object.mode_set(mode='OBJECT')
-        rigs[k] = addon.bridge.retarget.uses_capture_skeleton(ob, db)
+        rigs[k] = addon.bridge.target.uses_capture_skeleton(ob, db)
         harness.suite_path(addon, "straight_walk", ob)
         bpy.context.scene.motion_matching.target = ob
         assert bpy.ops.motion_matching.bake() == {'FINISHED'}

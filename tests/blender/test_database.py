@@ -62,7 +62,7 @@ def _features_from_frame_set(ob, frame, step, roles):
     fps = 30.0
 
     def heading(p):
-        across = p[roles["right_upleg"]] - p[roles["left_upleg"]]
+        across = p[roles["right_thigh"]] - p[roles["left_thigh"]]
         return np.arctan2(across[0], -across[1])
 
     h = heading(now)

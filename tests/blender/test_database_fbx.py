@@ -58,7 +58,7 @@ def fbx_round_trip(addon, folder, clips=CLIPS):
 def test_clips_back_from_fbx_build_one_database_and_bake(addon, scene, tmp_path):
     armatures = fbx_round_trip(addon, str(tmp_path))
     skeletons = [addon.bridge.armature.skeleton_of(ob) for ob in armatures]
-    check = addon.core.skeleton.check_same_skeleton
+    check = addon.core.skeleton.skeleton_difference
     assert any(check(skeletons[0], s) is not None for s in skeletons[1:])    # rests differ: refused before
     bpy.ops.motion_matching.build_database()
     db = harness.database(addon)

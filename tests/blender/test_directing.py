@@ -171,7 +171,7 @@ def read_back_heading(target, db, action):
     """(T,) world heading read back from the upper legs (as tests/blender/test_bake.py)."""
     heads, _ = harness.read_back(target, action, db.bone_names, [])
     i = db.roles
-    across = heads[:, i["right_upleg"], :2] - heads[:, i["left_upleg"], :2]
+    across = heads[:, i["right_thigh"], :2] - heads[:, i["left_thigh"], :2]
     return np.arctan2(across[:, 0], -across[:, 1])
 
 

@@ -271,9 +271,9 @@ def test_clips_whose_rest_poses_differ_convert_to_the_reference_skeleton_exactly
     rest[:, :3, :3] = quat.to_matrix(quat.mul(grot[0], roll))
     rest[:, :3, 3] = gpos[0]
     clip_skel = Skeleton(list(reference.names), reference.parents.copy(), rest, reference.lengths)
-    assert rest_conversion.differs_only_in_rest(reference, clip_skel)
-    from core.skeleton import check_same_skeleton
-    assert check_same_skeleton(reference, clip_skel) is not None      # refused as it was before
+    from core.skeleton import skeleton_difference
+    assert skeleton_difference(reference, clip_skel, rest=False) is None     # the same bones, other rests
+    assert skeleton_difference(reference, clip_skel) is not None      # refused as it was before
     motion = quat.from_scaled_angle_axis(rng.normal(0, 0.3, (30, reference.bone_count, 3)))
     location = rng.normal(0, 0.1, (30, 3))
     world = np.eye(4)
@@ -284,7 +284,7 @@ def test_clips_whose_rest_poses_differ_convert_to_the_reference_skeleton_exactly
     assert np.abs(got - want).max() < 1e-9
     # Another hierarchy is not converted (it keeps the clear "another skeleton" error).
     other = Skeleton(list(reference.names), np.roll(reference.parents, 1), reference.rest, reference.lengths)
-    assert not rest_conversion.differs_only_in_rest(reference, other)
+    assert skeleton_difference(reference, other, rest=False) == "a different bone hierarchy"
 
 
 def test_a_continued_transfer_starts_from_the_animation_before_it_and_settles_on_the_bake():

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from core import database, features, fk, quat, skeleton
+from core import body_map, database, features, fk, quat, skeleton
 from core.clip import ClipData, body_rooted
 from core.clip_checks import locomotion_warning
 from core.mirror import mirror_plane, mirror_pose
@@ -49,8 +49,8 @@ def test_inverse_kinematics_undoes_forward():
 
 def test_roles_found_and_root_frame_faces_forward():
     rig = leg_rig()
-    roles = skeleton.find_roles(rig.names)
-    assert [rig.names[roles[r]] for r in skeleton.ROLES] == [
+    roles = body_map.capture_roles(rig.names, rig.parents)
+    assert [rig.names[roles[r]] for r in body_map.CAPTURE_ROLES] == [
         "Hips", "LeftUpLeg", "RightUpLeg", "LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"]
     _, p = fk.forward(rig, quat.identity((1, rig.bone_count)), np.zeros((1, 3)))
     _, heading = features.root_frame(p[:, 0], p[:, 2], p[:, 6])
@@ -59,7 +59,7 @@ def test_roles_found_and_root_frame_faces_forward():
 
 def test_mirroring_twice_is_the_identity_and_mirrors_positions():
     rig = leg_rig()
-    roles = skeleton.find_roles(rig.names)
+    roles = body_map.capture_roles(rig.names, rig.parents)
     local_rest = fk.rest_locals(rig)
     rot, loc = random_pose(rig, seed=3)
     rot_m, loc_m = mirror_pose(rig, roles, rot, loc, local_rest)
@@ -120,8 +120,8 @@ def test_median_filter_removes_flicker():
     for prefix in ("", "mixamorig:", "mixamorig1:", "mixamorig9:", "mixamorig12_")
 ])
 def test_roles_of_the_capture_conventions(names, parents, expected):
-    roles = skeleton.find_roles(names, parents=np.array(parents))
-    assert [names[roles[r]] for r in skeleton.ROLES] == expected
+    roles = body_map.capture_roles(names, np.array(parents))
+    assert [names[roles[r]] for r in body_map.CAPTURE_ROLES] == expected
 
 
 def rooted_rig(rig, root="joint_Root"):
@@ -214,7 +214,7 @@ def test_a_rest_pose_without_the_legs_side_by_side_mirrors_in_the_pose():
     lying[:3, :3] = quat.to_matrix(quat.from_axis_angle(np.array([1.0, 0.0, 0.0]), np.pi / 2))
     rig = skeleton.Skeleton(rig.names, rig.parents, lying @ rig.rest, rig.lengths)   # the legs one above the other
 
-    roles = skeleton.find_roles(rig.names)
+    roles = body_map.capture_roles(rig.names, rig.parents)
     local_rest = fk.rest_locals(rig)
     rot, loc = random_pose(rig, seed=5)
     _, p = fk.forward(rig, rot, loc)
