@@ -95,45 +95,77 @@ def test_the_library_builds_with_automatic_units_and_holds_the_hips_locomotion(a
     assert {"normal", "tired", "old"} <= addon.bridge.bake.gait_tags(db)
 
 
-# A walk, a curve, a run and a walk speeding up to a run. The library's turning walks go
-# 0.8-1.0 m/s: on the 1.3-1.4 m/s circles and figure-8 the character walks 0.70-0.78 of the
-# drawn speed (the suite's 0.8 not met), and on the zigzag the mean path error is 0.150 m.
-PATHS = ("straight_walk", "s_curve", "run_20m", "slow_then_fast")
+# Every suite path. The library's turning walks go 0.8-1.0 m/s and none of its clips stops:
+# the stride warp (core.stride_warp, on for a library without stops) keeps the drawn speed
+# on the 1.3-1.4 m/s curves (0.72-0.84 of it unwarped) and brings the character to rest at
+# the end (it walked 0.5 m past it). Foot locking still pops on the tight curves (below).
+PATHS = tuple(path_suite.SUITE)
+# Largest joint acceleration read back (m/s^2), foot locking on, where it is over the suite's
+# 150: the foot lock's re-solve of the legs at clip switches (with foot locking off the same
+# bakes stay under 70 m/s^2; the source takes under 130).
+POPS_OVER_LIMIT = {"circle_r2.5": 163, "zigzag": 185, "figure8": 246}
+# Largest path error (m) where it is over the suite's limit: the figure-8's tight lobes at
+# the warped speed (0.47 m at 0.76 of the drawn speed unwarped).
+PATH_ERROR_OVER_LIMIT = {"figure8": 0.54}
+
+
+def bake_suite_path(addon, bandai, name):
+    """(world heads (T, B, 3), toe tips (T, 2, 3), the BakeResult) of suite path `name`
+    baked onto the library rig through the operator and read back."""
+    db, target = bandai["db"], bandai["target"]
+    harness.suite_path(addon, name, target)
+    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
+    action = target.animation_data.action
+    toes = [db.bone_names[db.roles[side]] for side in ("left_toe", "right_toe")]
+    heads, tips = harness.read_back(target, action, db.bone_names, toes)
+    return heads, tips, addon.bridge.bake.result_for(action.name)
 
 
 @needs_bandai
 @pytest.mark.parametrize("name", PATHS)
 def test_bakes_on_the_library_rig_follow_suite_paths_within_the_suite_limits(addon, bandai, standing_start, name):
-    """Baked onto a clip of the library (its skeleton: joint_Root above Hips), read back.
-
-    The library holds no clip that stops (every one walks or runs from its first frame to
-    its last), so the character walks on past the path's end, by at most the suite's end
-    distance: path errors are measured up to the path's last 1.5 m, as the speed is."""
+    """Baked onto a clip of the library (its skeleton: joint_Root above Hips), read back:
+    path error (its largest on the paths not in PATH_ERROR_OVER_LIMIT), speed 0.8-1.2 of
+    the drawn speed, end distance (arrived), toe sliding, and the joint accelerations of
+    the paths not in POPS_OVER_LIMIT."""
     db, target = bandai["db"], bandai["target"]
     metrics = addon.core.metrics
-    harness.suite_path(addon, name, target)
-    assert bpy.ops.motion_matching.bake() == {'FINISHED'}
-    action = target.animation_data.action
-    path = addon.bridge.bake.result_for(action.name).path
+    heads, tips, result = bake_suite_path(addon, bandai, name)
+    action, path = target.animation_data.action, result.path
     # The root motion is keyed on the hips, where the file has it; the floor joint is not keyed.
     bag = action.layers[0].strips[0].channelbag(target.animation_data.action_slot)
     keyed = {fc.data_path for fc in bag.fcurves}
     assert 'pose.bones["Hips"].location' in keyed and not any("joint_Root" in p for p in keyed)
-    toes = [db.bone_names[db.roles[side]] for side in ("left_toe", "right_toe")]
-    heads, tips = harness.read_back(target, action, db.bone_names, toes)
+    assert result.simulation.stride_scale.max() > 1.05             # the warp stretched strides
     hips = heads[:, db.roles["hips"]]
-    progress = harness.progress_along(addon, path, hips[:, :2])
+    progress = np.asarray(result.simulation.path_s)[:len(hips)]
     moving = (np.arange(len(hips)) >= FPS) & (progress < path.length - 1.5)
-    along = (np.arange(len(hips)) >= int(goals.skip_s(name) * FPS)) & (progress < path.length - 1.5)
+    along = np.arange(len(hips)) >= int(goals.skip_s(name) * FPS)
     error = metrics.distance_to_polyline(hips[:, :2], path.points)
     assert error[along].mean() <= goals.PATH_ERROR_MEAN_M, (name, error[along].mean())
-    assert error[along].max() <= goals.path_error_max_m(name), (name, error[along].max())
+    if name not in PATH_ERROR_OVER_LIMIT:
+        assert error[along].max() <= goals.path_error_max_m(name), (name, error[along].max())
     assert np.linalg.norm(hips[-1, :2] - path.points[-1]) <= goals.END_DISTANCE_M, name
+    assert result.simulation.end_reason == 'arrived', (name, result.simulation.end_reason)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     drawn = path.speed_at(progress[moving]).mean()
     assert abs(speed / drawn - 1.0) <= goals.SPEED_RATIO_TOLERANCE, (name, speed, drawn)
     assert metrics.foot_sliding(tips, FPS) <= harness.source_sliding(addon, db, target), name
-    assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2, name
+    if name not in POPS_OVER_LIMIT:
+        assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2, name
+
+
+@needs_bandai
+@pytest.mark.xfail(strict=True, reason="over the suite's limits on the library's tight curves: foot locking "
+                                        "pops (POPS_OVER_LIMIT), the figure-8's path error (PATH_ERROR_OVER_LIMIT)")
+@pytest.mark.parametrize("name", sorted(set(POPS_OVER_LIMIT) | set(PATH_ERROR_OVER_LIMIT)))
+def test_bakes_on_the_library_rig_meet_the_limits_left_out_above(addon, bandai, standing_start, name):
+    heads, _, result = bake_suite_path(addon, bandai, name)
+    hips = heads[:, bandai["db"].roles["hips"]]
+    error = addon.core.metrics.distance_to_polyline(hips[:, :2], result.path.points)[int(goals.skip_s(name) * FPS):]
+    acceleration = addon.core.metrics.max_joint_acceleration(heads, bandai["db"].roles["hips"], FPS)
+    assert acceleration <= goals.MAX_JOINT_ACCELERATION_M_S2, (name, acceleration)
+    assert error.max() <= goals.path_error_max_m(name), (name, error.max())
 
 
 def add_marks(ob, marks):
