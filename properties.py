@@ -6,7 +6,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        PointerProperty, StringProperty)
 
 from .core import defaults as D
-from .core.body_map import BODY_ROLES, CAPTURE_ROLE_PROPERTIES, ROLE_LABELS
+from .core.body_map import BODY_ROLES, ROLE_LABELS
 
 
 def _is_armature(_self, ob):
@@ -57,6 +57,8 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
     weight_hip_velocity: FloatProperty(name="Hip Velocity", default=D.FEATURE_WEIGHTS["hip_velocity"], min=0.0, soft_max=5.0)
     weight_trajectory_position: FloatProperty(name="Trajectory Position", default=D.FEATURE_WEIGHTS["trajectory_position"], min=0.0, soft_max=5.0)
     weight_trajectory_direction: FloatProperty(name="Trajectory Direction", default=D.FEATURE_WEIGHTS["trajectory_direction"], min=0.0, soft_max=5.0)
+    # Bone Roles: one field per core.body_map.CAPTURE_ROLES role, named as
+    # core.body_map.CAPTURE_ROLE_PROPERTIES says (the names .blend files hold).
     bone_hips: StringProperty(name="Hips", default="", description="Hips bone (empty: detect by name)",
                               update=_bake_input_changed)
     bone_left_upleg: StringProperty(name="Left Upper Leg", default="", description="Empty: detect by name",
@@ -151,14 +153,8 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                                       description="How the last bake ended (core.matching.Simulation.end_reason)")
 
 
-ROLE_PROPERTIES = CAPTURE_ROLE_PROPERTIES     # capture role -> its Bone Roles field above
 WEIGHT_PROPERTIES = {group: "weight_" + group for group in
                      ("foot_position", "foot_velocity", "hip_velocity", "trajectory_position", "trajectory_direction")}
-
-
-def role_overrides(settings):
-    """role -> bone name for the roles the user set by hand."""
-    return {role: getattr(settings, prop) for role, prop in ROLE_PROPERTIES.items() if getattr(settings, prop)}
 
 
 def feature_weights(settings):

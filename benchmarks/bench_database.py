@@ -39,7 +39,7 @@ SEARCH_METHODS = search_variants.METHODS
 def _settings_args(addon, settings):
     properties = addon.properties
     return (settings.database_fps, settings.use_mirror, properties.feature_weights(settings),
-            properties.role_overrides(settings))
+            dict(addon.bridge.request.bone_map(settings)))
 
 
 def database_armatures(addon, scene):

@@ -185,7 +185,7 @@ def match_settings(settings):
 
 def bone_map(settings):
     """(role, bone) pairs the user set by hand in the Database panel: its Bone Roles fields
-    (core.body_map.CAPTURE_ROLE_PROPERTIES, as properties.role_overrides reads them)."""
+    (core.body_map.CAPTURE_ROLE_PROPERTIES)."""
     from ..core.body_map import CAPTURE_ROLE_PROPERTIES
     return tuple(sorted((role, getattr(settings, prop)) for role, prop in CAPTURE_ROLE_PROPERTIES.items()
                         if getattr(settings, prop)))

@@ -6,7 +6,7 @@ import time
 import bpy
 
 from .. import preferences, properties
-from ..bridge import armature, mocap, store
+from ..bridge import armature, mocap, request, store
 from ..core import clip_checks, reference_skeleton
 from ..core.errors import MotionMatchingError, STOPS
 
@@ -80,7 +80,7 @@ class MOTION_MATCHING_OT_build_database(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.motion_matching
-        overrides = properties.role_overrides(settings)
+        overrides = dict(request.bone_map(settings))
         try:
             obs = source_armatures(context)
             clips = [armature.read_clip(ob, context.scene, role_overrides=overrides) for ob in obs]

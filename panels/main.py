@@ -18,6 +18,7 @@ from .. import properties
 from ..bridge import mocap, preview, store
 from ..bridge.live import status as live_status
 from ..bridge.request import BakeResult
+from ..core.body_map import CAPTURE_ROLE_PROPERTIES
 from ..core.errors import MotionMatchingError
 from ..core.path import cruise_speed_range
 
@@ -267,7 +268,7 @@ class MOTION_MATCHING_PT_database_bones(_MotionPanel, bpy.types.Panel):
         layout.label(text="Empty fields are detected by bone name")
         armatures = source_armatures(scene)
         reference = armatures[0] if armatures else settings.target
-        for prop in properties.ROLE_PROPERTIES.values():
+        for prop in CAPTURE_ROLE_PROPERTIES.values():
             if reference is not None and reference.type == 'ARMATURE':
                 layout.prop_search(settings, prop, reference.data, "bones")
             else:
