@@ -3,7 +3,10 @@ Motiondataset in ../shared, both in one database) and per target rig as users br
 (an imported clip of the library, a Rigify-generated rig, a Mixamo-style character as
 other tools' FBX files import it: rotated 90 deg about X at scale 0.01 with a skinned mesh
 and a T-pose action, and Blender's meta-rig with a skinned mesh through a glTF round trip),
-one S-curve walk baked through the operator, read back from Blender in world space.
+one S-curve walk baked through the operator, read back from Blender in world space; and
+every suite path (devkit/path_suite.py) on the Bandai Namco takes alone, onto a clip of
+the library (a library without stops or many turning walks: the stride warp,
+core/stride_warp.py, keeps the drawn speed and stops at the end).
 
     python benchmarks/bench_real_assets.py [--output out/bench]     # `make bench` runs it
 
@@ -22,7 +25,7 @@ BENCH_DIR = pathlib.Path(__file__).resolve().parent
 
 import numpy as np  # noqa: E402
 
-from devkit import goals  # noqa: E402
+from devkit import goals, path_suite  # noqa: E402
 
 FPS = goals.FPS
 PATH_NAME = "s_curve"
@@ -96,13 +99,16 @@ def make_rig(harness, addon, db, library, kind, folder):
     return rig, list(_META), ["toe.L", "toe.R"]
 
 
-def bake_rig(harness, addon, db, library, kind, folder):
-    """Figures (dict) of the S-curve baked onto a fresh rig of `kind`, read back."""
+SUITE_LIBRARY = "Bandai Namco"     # the library whose suite table is written
+
+
+def bake_rig(harness, addon, db, library, kind, folder, path_name=PATH_NAME):
+    """Figures (dict) of suite path `path_name` baked onto a fresh rig of `kind`, read back."""
     import bpy
     ob, judged, toes = make_rig(harness, addon, db, library, kind, folder)
     scene = bpy.context.scene
     scene.motion_matching.target = ob
-    harness.suite_path(addon, PATH_NAME, ob)
+    harness.suite_path(addon, path_name, ob)
     started = time.perf_counter()
     bpy.ops.motion_matching.bake()
     wall = time.perf_counter() - started
@@ -111,12 +117,14 @@ def bake_rig(harness, addon, db, library, kind, folder):
     heads, tips = harness.read_back(ob, action, judged, toes)
     metrics = addon.core.metrics
     hips = heads[:, 0]
-    error = metrics.distance_to_polyline(hips[:, :2], result.path.points)[FPS:]
+    error = metrics.distance_to_polyline(hips[:, :2], result.path.points)[int(goals.skip_s(path_name) * FPS):]
     progress = harness.progress_along(addon, result.path, hips[:, :2])
     moving = (np.arange(len(hips)) >= FPS) & (progress < result.path.length - 1.5)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     frames = len(hips)
-    return dict(rig=kind, label=LABELS[kind], frames=frames, operator_s=wall, ms_per_frame=1000 * wall / frames,
+    scale = result.simulation.stride_scale
+    return dict(rig=kind, label=LABELS[kind], path=path_name, frames=frames,
+                stride_scale_max=float(np.max(scale)), end_reason=result.simulation.end_reason, operator_s=wall, ms_per_frame=1000 * wall / frames,
                 path_error_mean_m=float(error.mean()), path_error_max_m=float(error.max()),
                 speed_ratio=float(speed / path_speed(result.path, progress[moving])),
                 foot_sliding_m_s=metrics.foot_sliding(tips, FPS),
@@ -140,7 +148,7 @@ def clip_share(db, rows, library_prefix):
 
 
 def run(harness, addon, log=print):
-    records = []
+    records, suite_records = [], []
     with tempfile.TemporaryDirectory(prefix="pmm_real_assets_") as folder:
         for library in LIBRARIES:
             build_s, problem = build_library(harness, library)
@@ -157,11 +165,19 @@ def run(harness, addon, log=print):
                 log(f"    {kind:10s} {record['ms_per_frame']:.2f} ms/frame, path {record['path_error_mean_m']:.3f} m, "
                     f"sliding {record['foot_sliding_m_s']:.3f} (Results {record['results_sliding_m_s']:.3f}) m/s, "
                     f"acc {record['max_joint_acceleration_m_s2']:.0f} m/s^2")
-    return dict(records=records, path=PATH_NAME)
+            if library == SUITE_LIBRARY:
+                suite = [bake_rig(harness, addon, db, library, "capture", folder, name) for name in path_suite.SUITE]
+                for record in suite:
+                    record.update(library=library, build_s=build_s, clips=len(db.clip_names))
+                    log(f"    suite {record['path']:15s} speed x{record['speed_ratio']:.2f}, "
+                        f"acc {record['max_joint_acceleration_m_s2']:.0f} m/s^2, end {record['end_distance_m']:.2f} m")
+                suite_records.extend(suite)
+    return dict(records=records, path=PATH_NAME, suite=suite_records, suite_library=SUITE_LIBRARY)
 
 
 def met(r):
     ok = (r["path_error_mean_m"] <= goals.PATH_ERROR_MEAN_M and r["end_distance_m"] <= goals.END_DISTANCE_M
+          and r["path_error_max_m"] <= goals.path_error_max_m(r["path"])
           and abs(r["speed_ratio"] - 1.0) <= goals.SPEED_RATIO_TOLERANCE
           and r["max_joint_acceleration_m_s2"] <= goals.MAX_JOINT_ACCELERATION_M_S2
           and r["lowest_toe_m"] > -0.01)
@@ -190,6 +206,20 @@ def table(result):
     return rows
 
 
+def suite_table(result):
+    """The suite paths on SUITE_LIBRARY's own rig, one row per path."""
+    rows = [f"## {result['suite_library']} alone, every suite path onto a clip of the library", "",
+            "| Path | Frames | Path error mean / max (m) | Speed / drawn | Toe sliding (m/s) | Max joint acc. (m/s^2) "
+            "| End (m) | Ended | Largest stride scale | Limits |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in result["suite"]:
+        rows.append(f"| {r['path']} | {r['frames']} | {r['path_error_mean_m']:.3f} / {r['path_error_max_m']:.3f} | "
+                    f"{r['speed_ratio']:.2f} | {r['foot_sliding_m_s']:.3f} | {r['max_joint_acceleration_m_s2']:.0f} | "
+                    f"{r['end_distance_m']:.2f} | {r['end_reason']} | {r['stride_scale_max']:.2f} | {met(r)} |")
+    rows += ["", "TANGENT facing, path errors after the path's skip time (devkit/goals.py), the largest path "
+             "error limit per path as the suite's (0.7 m on the zigzag)."]
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", default=None, help="write real_assets.md and real_assets.json here")
@@ -197,7 +227,7 @@ def main(argv=None):
     from devkit import harness
     addon = harness.load_addon()
     result = run(harness, addon)
-    lines = ["# Real assets", ""] + table(result)
+    lines = ["# Real assets", ""] + table(result) + ([""] + suite_table(result) if result["suite"] else [])
     print("\n".join(lines))
     if args.output is not None:
         output = pathlib.Path(args.output)
