@@ -36,6 +36,10 @@ def _live_toggled(settings, context):
             pass
 
 
+def _is_mesh(_self, ob):
+    return ob.type == 'MESH'
+
+
 def _is_path_object(_self, ob):
     return ob.type in {'GREASEPENCIL', 'CURVE'}
 
@@ -124,6 +128,14 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
     max_correction_turn: FloatProperty(name="Max Turn Correction", default=D.MAX_CORRECTION_TURN_DEG_S, min=0.0, max=360.0,
                                        description="Root turn toward the desired facing (degrees/s)",
                                        update=_bake_input_changed)
+    # The ground is a mesh object, a collection of meshes, or both (one pointer cannot hold
+    # an Object or a Collection): bridge.ground reads them.
+    ground_object: PointerProperty(name="Ground", type=bpy.types.Object, poll=_is_mesh,
+                                   description="Mesh the character walks on (empty: the flat floor)",
+                                   update=_bake_input_changed)
+    ground_collection: PointerProperty(name="Ground Collection", type=bpy.types.Collection,
+                                       description="Collection whose meshes the character walks on, with Ground "
+                                       "(empty: Ground alone)", update=_bake_input_changed)
     use_foot_locking: BoolProperty(name="Foot Locking", default=D.USE_FOOT_LOCKING,
                                    description="Pin planted feet with two-bone IK", update=_bake_input_changed)
     max_duration: FloatProperty(name="Max Length", default=D.MAX_DURATION_S, min=0.0, max=36000.0,

@@ -27,7 +27,7 @@ from ..core.pace_speed import paced_path
 from ..core.path import DEFAULT_SPEED_LIMITS_M_S, check_frame_range, check_start_on_path, with_arrival
 from ..core.retarget import path_in_capture_space
 from ..core.search import SearchIndex
-from . import action_writer, pace, paths, store
+from . import action_writer, ground, pace, paths, store
 from .request import BakeResult
 from .target import animated_before, target_for
 
@@ -141,6 +141,10 @@ class BakeJob:
         self.max_duration_s = request.match.max_duration_s if request.match.max_duration_s > 0 else \
             matching.automatic_max_duration_s(self.match_path, self.db, request.match)
         check_frame_range(request.frame_start, self.max_duration_s, request.scene_fps)
+        self.ground = ground.for_bake(request, self.path, self.start[0], self.warnings)
+        if self.ground is not None and not request.use_foot_locking:
+            self.warnings.append("The character walks on the ground only with Foot Locking on: baked on the flat "
+                                 "floor (turn Foot Locking on)")
         self.simulation = None
         self.result = None
         self.timings_s["prepare"] = time.perf_counter() - started
@@ -225,8 +229,9 @@ class BakeJob:
         clock = time.perf_counter()
         continued = self.continued()      # animation before Frame Start: the bake starts from it
         baked = None
-        for done, (stage, baked) in enumerate(self.target.pose_stages(sim, origin, continued, request.match.halflife_s,
-                                                                      request.use_foot_locking), start=1):
+        stages = self.target.pose_stages(sim, origin, continued, request.match.halflife_s, request.use_foot_locking,
+                                         ground=self.ground)
+        for done, (stage, baked) in enumerate(stages, start=1):
             timings[stage] = _lap(clock)
             yield 0.2 * done
             clock = time.perf_counter()

@@ -47,6 +47,8 @@ class BakeRequest:
         None for its rest pose.
     max_start_distance_m: a character farther than this from the path's start is refused.
     marks: the path object's marks (core.marks.Mark records, in the panel's order).
+    ground_object, ground_collection: the mesh object and the collection of meshes the
+        character walks on (bridge.ground; both None: the flat floor z = 0).
     write_action: False simulates, poses and measures without keying (benchmarks).
     record: keep every query and future trajectory the matcher built (benchmarks).
     """
@@ -69,6 +71,8 @@ class BakeRequest:
     reference_frame: Optional[int] = None
     max_start_distance_m: float = defaults.MAX_START_DISTANCE_M
     marks: tuple = ()
+    ground_object: object = None
+    ground_collection: object = None
     write_action: bool = True
     record: bool = False
     target_world: Optional[np.ndarray] = field(default=None, compare=False)
@@ -458,7 +462,8 @@ def from_scene(scene, cache_dir=None, **changes):
         scene=scene, target=s.target, path_object=s.path, database_key=s.database_key, frame_start=s.frame_start,
         scene_fps=scene.render.fps / scene.render.fps_base, facing=s.direction_mode, speed_mode=s.speed_mode,
         speed_m_s=s.speed, drawn_speed_scale=s.drawn_speed_scale, match=match_settings(s),
-        use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s))
+        use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s),
+        ground_object=s.ground_object, ground_collection=s.ground_collection)
     fields.update(changes)
     fields.setdefault("pace_untimed", fields["facing"] == 'PACE' and fields["speed_mode"] == 'DRAWN')
     fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"], fields["scene_fps"],

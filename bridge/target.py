@@ -20,6 +20,7 @@ import numpy as np
 
 from ..core import features as feat
 from ..core import fk, footlock, inertialize, output, quat
+from ..core.ground import scaled_about as ground_scaled_about
 from ..core.errors import MotionMatchingError
 from ..core.retarget import about_start, object_scale, scaled_about
 from ..core.skeleton import Skeleton, skeleton_difference
@@ -141,16 +142,18 @@ class CaptureTarget:
         p = quat.mul_vec(unyaw, gpos[:, 0] - origin)
         return inertialize.state_between(g, p, self.fps)
 
-    def pose_stages(self, sim, origin_xy, continued, halflife_s, use_foot_locking):
+    def pose_stages(self, sim, origin_xy, continued, halflife_s, use_foot_locking, ground=None):
         """The pose of simulation `sim` as (stage name, BakedMotion at the capture's size)
         after each stage: 'pose' (core.output.assemble, from `continued`), then with foot
-        locking 'foot_locking' (core.footlock.lock_feet, eased in from a continued pose)."""
+        locking 'foot_locking' (core.footlock.lock_feet, eased in from a continued pose, on
+        `ground`, a core.ground.HeightField in world metres, when given)."""
         world = self.capture_size_world(origin_xy)
         baked = output.assemble(self.db, sim, self.skeleton, world, halflife_s, continued)
         yield "pose", baked
         if use_foot_locking:
             ease_in_s = footlock.CONTINUE_EASE_IN_S if continued is not None else 0.0
-            yield "foot_locking", footlock.lock_feet(self.db, baked, self.skeleton, world, ease_in_s=ease_in_s)
+            yield "foot_locking", footlock.lock_feet(self.db, baked, self.skeleton, world, ease_in_s=ease_in_s,
+                                                     ground=ground_scaled_about(ground, origin_xy, self.scale))
 
     def at_target_size(self, baked, origin_xy):
         """`baked` scaled from the capture's size to the rig's (by its object scale about origin_xy)."""
@@ -210,14 +213,20 @@ class RetargetedTarget:
             return None
         return retarget.continue_from(self.retargeter, self.ob, self.scene, frame, self.fps)
 
-    def pose_stages(self, sim, origin_xy, continued, halflife_s, use_foot_locking):
+    def pose_stages(self, sim, origin_xy, continued, halflife_s, use_foot_locking, ground=None):
         """The pose of simulation `sim` as (stage name, BakedMotion) after each stage: 'pose'
         (core.output.assemble on the capture skeleton in capture space), 'retarget' (the
-        transfer onto the target, from `continued`, its feet planted with foot locking)."""
+        transfer onto the target, from `continued`, its feet planted with foot locking, on
+        `ground`, a core.ground.HeightField in world metres, when given)."""
         baked = output.assemble(self.db, sim, self.skeleton, np.eye(4), halflife_s)
         yield "pose", baked
-        yield "retarget", retarget.transfer(self.retargeter, self.db, baked, origin_xy, use_foot_locking, continued,
-                                            halflife_s)
+        if ground is None or not use_foot_locking:
+            yield "retarget", retarget.transfer(self.retargeter, self.db, baked, origin_xy, use_foot_locking,
+                                                continued, halflife_s)
+            return
+        moved = retarget.transfer(self.retargeter, self.db, baked, origin_xy, False, continued, halflife_s)
+        ease_in_s = footlock.CONTINUE_EASE_IN_S if continued is not None else 0.0
+        yield "retarget", self.retargeter.plant_feet(moved, self.db, ease_in_s=ease_in_s, ground=ground)
 
     def at_target_size(self, baked, origin_xy):
         """`baked` as it is: the transfer posed it at the target's size."""

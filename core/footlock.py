@@ -1,11 +1,11 @@
 """Foot locking: planted toes stay where they landed (two-bone leg IK), released smoothly."""
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
-from . import defaults, fk, ik, quat
+from . import defaults, fk, ground_contact, ik, quat
 from .output import BakedMotion
 from .sampling import gaussian_smooth
 
@@ -128,12 +128,14 @@ def toe_tip(skeleton, chain, grot, gpos):
 
 
 def _ankle_targets(skeleton, chain, grot, gpos, contact, toe_height, floor_z, dt, release_halflife_s,
-                   unlock_radius_m, lock_at, settings):
+                   unlock_radius_m, lock_at, settings, ground=None):
     """(F, 3) where the ankle goes so that the toe tip is held: at its lock (exactly, the
     whole plant, ground plane) while in contact, at the source clip's height always.
     lock_at (F, 3): where a plant starting at each frame locks (the animation's toe tip
     before the body moved toward planted feet, so that moves do not carry on). settings:
-    FootLockSettings (the blend-in and the correction's smoothing)."""
+    FootLockSettings (the blend-in and the correction's smoothing). ground: a
+    core.ground.HeightField (None: the plane z = floor_z): the floor is then the one of
+    core.ground_contact.foot_floor under the held tip."""
     upleg, knee, foot, toe = chain
     # Pin the toe tip (what touches the floor); the ankle moves with the tip's correction
     # so the foot keeps its orientation.
@@ -143,7 +145,8 @@ def _ankle_targets(skeleton, chain, grot, gpos, contact, toe_height, floor_z, dt
     # The lock holds the tip in place on the ground plane; its height is the one the
     # source clip had (the contact may begin a little above the floor, and blending two
     # clips after a jump would otherwise skim a swinging foot along it).
-    targets[:, 2] = floor_z + gaussian_smooth(toe_height, HEIGHT_SMOOTHING_FRAMES)
+    floor = floor_z if ground is None else ground_contact.foot_floor(ground, targets[:, :2], contact, 1.0 / dt)
+    targets[:, 2] = floor + gaussian_smooth(toe_height, HEIGHT_SMOOTHING_FRAMES)
     correction = targets - tip
     # Outside plants the correction is smoothed in time, so that releases blend out over a
     # few frames (the lock's blend-in eases it in); inside, the toe stays exactly where
@@ -233,7 +236,7 @@ def landing_shares(db, rows):
 
 
 def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOOT_RELEASE_HALFLIFE_S,
-              unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0, ease_in_s=0.0, settings=None):
+              unlock_radius_m=UNLOCK_RADIUS_M, floor_z=0.0, ease_in_s=0.0, settings=None, ground=None):
     """BakedMotion with the legs re-solved so toes in contact (db.contacts of the rows
     played) do not slide and every toe tip is as high above the floor (z = floor_z) as in
     the source clip; feet keep their orientation. Where a leg cannot reach its planted
@@ -242,8 +245,14 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     (at most hips_shift_max_m). ease_in_s: the whole correction (legs, drop, move) grows
     from none at frame 0 to full over this (smoothstep), so that a bake continuing the
     animation before it starts from that animation's pose (CONTINUE_EASE_IN_S). settings:
-    FootLockSettings (None: the defaults)."""
+    FootLockSettings (None: the defaults). ground: a core.ground.HeightField to stand on
+    instead of the plane z = floor_z (core.ground_contact: the body follows the ground
+    under it, each toe tip keeps its clip's height above its foot's floor, planted feet
+    tilt to the surface, the hips go down up to GROUND_HIPS_DROP_MAX_M)."""
     settings = settings or FootLockSettings()
+    if ground is not None:
+        settings = replace(settings, hips_drop_max_m=max(settings.hips_drop_max_m,
+                                                         ground_contact.GROUND_HIPS_DROP_MAX_M))
     local_rest = fk.rest_locals(skeleton)
     rotations = baked.rotations.copy()
     # World space, so that the floor is z = floor_z whatever the rig's object transform;
@@ -269,20 +278,31 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     # instead of the foot hovering.
     drop = np.zeros(len(rotations))
     chains = [leg_chain(skeleton, db.roles, side) for side in ("left", "right")]
+    root_location = baked.root_location
+    floors = np.full((len(rotations), 2), float(floor_z))
+    if ground is not None:
+        # The body up to the ground under it (and down where the lower foot stands lower).
+        for k, chain in enumerate(chains):
+            if chain is not None:
+                tip_xy = toe_tip(skeleton, chain, grot, gpos)[:, :2]
+                floors[:, k] = ground_contact.foot_floor(ground, tip_xy, contacts[:, k], baked.fps)
+        hips = gpos[:, db.roles.get("hips", 0)]
+        up = np.zeros((len(rotations), 3))
+        up[:, 2] = ground_contact.hips_ground_offset(ground, hips[:, :2], floors, floor_z, baked.fps)
+        gpos, root_location = _move_world(gpos, root_location, up, matrix_world, skeleton)
     for k, chain in enumerate(chains):
         if chain is None:
             continue
         upleg, knee, foot, toe = chain
         tip = skeleton.tail(toe, grot[:, toe], gpos[:, toe])
         want = gpos[:, foot] - gpos[:, upleg]
-        want[:, 2] += floor_z + toe_height[:, k] - tip[:, 2]
+        want[:, 2] += floors[:, k] + toe_height[:, k] - tip[:, 2]
         reach = _reach_m(gpos, upleg, knee, foot, settings.soft_reach_m)
         across = np.sum(want[:, :2] ** 2, axis=1)
         need = -want[:, 2] - np.sqrt(np.maximum(reach ** 2 - across, 0.0))
         drop = np.maximum(drop, np.clip(need, 0.0, settings.hips_drop_max_m))
     drop = np.minimum(gaussian_smooth(drop, HIPS_DROP_SMOOTHING_FRAMES) * 1.5, settings.hips_drop_max_m) \
         if drop.any() else drop
-    root_location = baked.root_location
     if drop.any():
         delta = np.zeros((len(drop), 3))
         delta[:, 2] = -drop
@@ -296,7 +316,7 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     def ankle_targets():
         return [None if chain is None else _ankle_targets(
             skeleton, chain, grot, gpos, contacts[:, k], toe_height[:, k], floor_z, dt, release_halflife_s,
-            unlock_radius_m, landings[k] + follows[:, None] * moved, settings) for k, chain in enumerate(chains)]
+            unlock_radius_m, landings[k] + follows[:, None] * moved, settings, ground) for k, chain in enumerate(chains)]
 
     # The body moves toward planted toes its legs cannot reach (solved a few times: each
     # move changes what the legs reach); feet land where the animation puts them.
@@ -316,13 +336,17 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         upleg, knee, foot, toe = chain
         # What the body's move left out of reach: the heel rises about the planted toe.
         tip_target = ankle_target + toe_tip(skeleton, chain, grot, gpos) - gpos[:, foot]
+        tilt = None
+        if ground is not None:       # planted on a slope: the foot turns about its toe tip to the surface
+            tilt = ground_contact.foot_tilt(ground, tip_target[:, :2], contacts[:, chains.index(chain)])
+            ankle_target = tip_target + quat.mul_vec(tilt, ankle_target - tip_target)
         turn, ankle_target = _heel_raise(gpos[:, upleg], ankle_target, tip_target,
                                          _reach_m(gpos, upleg, knee, foot, settings.soft_reach_m),
                                          contacts[:, chains.index(chain)], settings.heel_raise_max_deg)
         new_up, new_knee = ik.two_bone_ik(gpos[:, upleg], gpos[:, knee], gpos[:, foot], ankle_target,
                                           grot[:, upleg], grot[:, knee], pole_dir=_knee_pole(skeleton, gpos, grot, chain),
                                           soft_m=settings.soft_reach_m)
-        foot_global = quat.mul(turn, grot[:, foot])
+        foot_global = quat.mul(turn, grot[:, foot] if tilt is None else quat.mul(tilt, grot[:, foot]))
         parent_of_up = skeleton.parents[upleg]
         base_up = quat.mul(grot[:, parent_of_up], local_rest[0][upleg]) if parent_of_up >= 0 \
             else np.broadcast_to(local_rest[0][upleg], new_up.shape)

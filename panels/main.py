@@ -385,6 +385,8 @@ class MOTION_MATCHING_PT_bake(_SubPanel, bpy.types.Panel):
         settings = scene.motion_matching
         layout = property_layout(self.layout)
         layout.prop(settings, "target")
+        layout.prop(settings, "ground_object")
+        layout.prop(settings, "ground_collection")
         layout.prop(settings, "frame_start")
         layout.prop(settings, "direction_mode")
         layout.prop(settings, "trajectory_mode")

@@ -364,6 +364,31 @@ def cube_as(field):
     return setup
 
 
+def setup_ground_curve(t):
+    bpy.ops.curve.primitive_bezier_curve_add()
+    bpy.context.active_object.name = "Hill Curve"
+    t.settings.ground_object = bpy.context.active_object
+
+
+def setup_ground_empty_collection(t):
+    collection = bpy.data.collections.new("Empty Ground")
+    t.scene.collection.children.link(collection)
+    t.settings.ground_collection = collection
+
+
+def setup_ground_far_away(t):
+    """A ground plane 100 m off: no faces under the path."""
+    t.settings.ground_object = add_cube("Far Ground")
+    t.settings.ground_object.location = (100.0, 100.0, 0.0)
+
+
+def setup_ground_is_the_body(t):
+    """The character's own body: a mesh deformed by its armature."""
+    body = add_cube("Body")
+    body.modifiers.new("Armature", 'ARMATURE').object = t.target
+    t.settings.ground_object = body
+
+
 def setup_plain_armature(t):
     bpy.ops.object.armature_add()
     t.settings.target = bpy.context.active_object
@@ -530,6 +555,15 @@ ROWS = [
         ("at least 0.5 m",)),
     Row("bake_gp_path_without_strokes", 'baking', setup_empty_gp, bake, ("grease pencil object 'empty' has no strokes",)),
     Row("bake_path_with_nan_point", 'baking', setup_nan_path, bake, ("1 point(s) with nan or infinite coordinates",)),
+    Row("bake_ground_not_a_mesh", 'baking', setup_ground_curve, bake,
+        ("ground 'hill curve' is a curve object, not a mesh",)),
+    Row("bake_ground_empty_collection", 'baking', setup_ground_empty_collection, bake,
+        ("ground collection 'empty ground' holds no mesh objects",)),
+    Row("bake_ground_without_faces_under_the_path", 'baking', setup_ground_far_away, bake,
+        ("ground 'far ground' has no faces under 100% of the path", "walks flat"), level='WARNING',
+        unchanged=False),
+    Row("bake_ground_is_the_characters_own_mesh", 'baking', setup_ground_is_the_body, bake,
+        ("ground 'body' is the character's own mesh", "deformed by 'character'")),
     Row("bake_target_not_a_humanoid", 'baking', setup_plain_armature, bake, ("does not look like a humanoid armature",)),
     Row("bake_no_database", 'baking', set_setting(database_key=""), bake, ("motion database is empty",)),
     Row("bake_character_6m_from_path", 'baking', lambda t: t.path([[0, 6], [4, 6]], "Far"), bake,
