@@ -10,7 +10,7 @@ an animator would click them:
         --output out.blend [--path-object NAME] [--target NAME] [--speed 1.4]
         [--speed-mode DRAWN|CONSTANT] [--direction-mode PACE|TANGENT]
         [--trajectory-mode BLEND|DIRECT] [--frame-start 1] [--fps 24] [--no-foot-locking]
-        [--cache-dir DIR] [--rig clip|rigify|character] [--demo]
+        [--cache-dir DIR] [--rig clip|rigify|character] [--ground NAME [--ground-blend FILE]] [--demo]
 
     make demo        # = tools/batch_bake.py --demo --output out/demo.blend
 
@@ -32,6 +32,12 @@ Inputs
               "facing_mode": "DIRECTION", "facing_angle": 1.57}, ...] (the fields of
               path_object.motion_matching_marks; facing_target: an object name or a
               ground point [x, y]); a .blend path keeps the marks stored on its object.
+              A JSON object may name the ground to walk on: "ground": "Hill" or
+              {"name": "Hill", "blend": "terrain.blend"} (the file relative to the JSON's).
+  --ground    a mesh object or a collection of meshes the character walks on (its
+              hills, ramps and kerbs), in --ground-blend FILE (default: the --path
+              .blend); appended into the scene. Without one the character walks on the
+              flat floor.
   --target    the armature that receives the baked action. When PATH is a .blend holding
               an armature of that name, it is appended and baked onto as it stands.
               Otherwise NAME is one of the imported clips (object name = BVH file name
@@ -97,6 +103,29 @@ def read_points_file(path):
         raise BatchError(str(e)) from None
 
 
+def ground_of(args, path_file, is_blend):
+    """(name, .blend file) of the ground to walk on: --ground in --ground-blend (default
+    the --path .blend), else the JSON path file's "ground"; (None, None) without one."""
+    name, blend = args.ground, args.ground_blend
+    if not name:
+        try:
+            name, json_blend = path_files.read_ground(path_file)
+        except path_files.PathFileError as e:
+            raise BatchError(str(e)) from None
+        blend = blend or json_blend
+    if not name:
+        if blend:
+            raise BatchError("--ground-blend needs --ground NAME (the object or collection to walk on)")
+        return None, None
+    blend = os.path.abspath(blend) if blend else (path_file if is_blend else None)
+    if blend is None:
+        raise BatchError(f"ground '{name}': give the .blend holding it (--ground-blend FILE, or \"blend\" in the "
+                         f"path file's \"ground\")")
+    if not os.path.isfile(blend):
+        raise BatchError(f"ground file '{blend}' does not exist")
+    return name, blend
+
+
 def read_marks(path):
     """The marks of a JSON path file (tools/path_files.read_marks); BatchError otherwise."""
     try:
@@ -155,6 +184,8 @@ def parse_args(argv):
     parser.add_argument("--frame-start", type=int, default=1, help="first frame of the baked action")
     parser.add_argument("--fps", type=int, help="scene frame rate the action is keyed at (default 24)")
     parser.add_argument("--no-foot-locking", action="store_true", help="do not pin planted feet")
+    parser.add_argument("--ground", metavar="NAME", help="mesh object or collection to walk on (in --ground-blend)")
+    parser.add_argument("--ground-blend", metavar="FILE", help="the .blend holding --ground (default: the --path .blend)")
     parser.add_argument("--max-duration", type=seconds_at_least_0, metavar="SECONDS",
                         help="cap on the baked length (default 0: automatic, from the path's length and speed)")
     parser.add_argument("--cache-dir", metavar="DIR", help="motion database cache directory to use")
@@ -495,6 +526,7 @@ def run(args):
             raise BatchError("--path-object applies only to a .blend path file")
         points, times = read_points_file(path_file)
     marks = [] if is_blend else read_marks(path_file)
+    ground_name, ground_file = ground_of(args, path_file, is_blend)
     output = os.path.abspath(args.output)
     stems = {os.path.splitext(os.path.basename(f))[0] for f in clips_in}
     if args.target and not is_blend and args.target not in stems:
@@ -535,6 +567,13 @@ def run(args):
         raise BatchError(str(e)) from None
     settings.path = path_ob
     add_marks(bpy, path_ob, marks)
+    if ground_name:
+        try:
+            settings.ground_object, settings.ground_collection = \
+                submodule(addon, "bridge.ground").append_ground(ground_file, ground_name)
+        except MotionMatchingError as e:
+            raise BatchError(str(e)) from None
+        log(f"ground '{ground_name}' from {os.path.basename(ground_file)}")
     try:
         path = bridge.bake.path_as_baked(path_ob, bridge.request.from_scene(scene))
     except MotionMatchingError as e:

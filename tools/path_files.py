@@ -154,6 +154,25 @@ def read_marks(path):
     return [_mark(m, f"{source}: mark {i + 1}") for i, m in enumerate(raw)]
 
 
+def read_ground(path):
+    """(name, .blend file or None) of a JSON path file's "ground": a name, or {"name": ...,
+    "blend": ...} (the file relative to the JSON file's folder); (None, None) without."""
+    if os.path.splitext(path)[1].lower() != ".json":
+        return None, None
+    with open(path, encoding="utf-8") as f:
+        data = json.load(f)               # read_points_file has read it already
+    raw = data.get("ground") if isinstance(data, dict) else None
+    if raw is None:
+        return None, None
+    if isinstance(raw, str):
+        return raw, None
+    if not isinstance(raw, dict) or not isinstance(raw.get("name"), str) or \
+            not isinstance(raw.get("blend", ""), str) or set(raw) - {"name", "blend"}:
+        raise PathFileError(f"path file '{path}': \"ground\" must be a name or {{\"name\": ..., \"blend\": ...}}")
+    blend = raw.get("blend")
+    return raw["name"], (os.path.join(os.path.dirname(os.path.abspath(path)), blend) if blend else None)
+
+
 def _mark(raw, where):
     if not isinstance(raw, dict) or "distance" not in raw:
         raise PathFileError(f"{where} must be an object with a \"distance\" (metres along the path)")

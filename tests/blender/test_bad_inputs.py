@@ -616,6 +616,12 @@ ROWS = [
     Row("mark_past_the_path_end", 'baking', marks((90.0, {})), bake, ("mark 1 is at 90.00 m", "m long")),
     Row("mark_timing_too_fast_for_the_clips", 'baking', marks((3.5, dict(frame=6))), bake,
         ("mark 1 needs", "m/s; the clips cover")),
+    Row("batch_ground_without_its_blend", 'empty', nothing,
+        batch("--ground", "Hill", path="path.json", path_text='{"points": [[0, 0], [4, 0]]}'),
+        ("ground 'hill'", "--ground-blend")),
+    Row("batch_ground_file_missing", 'empty', nothing, batch(path="path.json", path_text=(
+        '{"points": [[0, 0], [4, 0]], "ground": {"name": "Hill", "blend": "missing.blend"}}')),
+        ("ground file", "missing.blend", "does not exist")),
     Row("batch_mark_with_an_unknown_field", 'empty', nothing, batch(path="path.json", path_text=(
         '{"points": [[0, 0], [4, 0]], "marks": [{"distance": 1.0, "speed": 2.0}]}')),
         ("mark 1", "unknown field(s) speed")),
