@@ -44,6 +44,89 @@ def _is_path_object(_self, ob):
     return ob.type in {'GREASEPENCIL', 'CURVE'}
 
 
+# A bake's figures as the Results show them: property name -> BakeResult.figures key. The
+# scene's last bake keeps them as 'result_' + name (scene.motion_matching.result_frames, ...);
+# each row of the per-character list (scene.motion_matching.results) as name.
+RESULT_FIGURES = {"frames": "keyed_frames", "path_error_mean": "path_error_mean_m",
+                  "path_error_max": "path_error_max_m", "foot_sliding": "foot_sliding_m_s",
+                  "transitions_per_second": "transitions_per_s", "end_distance": "end_distance_m",
+                  "facing_fell_back": "facing_fell_back", "arrived": "arrived", "end_reason": "end_reason"}
+
+
+def result_properties():
+    """{name: property} of one bake's results: its action and RESULT_FIGURES (new
+    definitions on each call: one set per class that holds them)."""
+    return dict(
+        action=StringProperty(name="Baked Action", default=""),
+        frames=IntProperty(name="Frames", default=0),
+        path_error_mean=FloatProperty(name="Mean Path Error", default=0.0, unit='LENGTH'),
+        path_error_max=FloatProperty(name="Max Path Error", default=0.0, unit='LENGTH'),
+        foot_sliding=FloatProperty(name="Foot Sliding", default=0.0, unit='VELOCITY'),
+        transitions_per_second=FloatProperty(name="Transitions per Second", default=0.0),
+        end_distance=FloatProperty(name="End Distance", default=0.0, unit='LENGTH'),
+        facing_fell_back=StringProperty(name="Facing Fell Back", default="",
+                                        description="Marks whose facing target the clips could not keep"),
+        arrived=BoolProperty(name="Arrived", default=False, description="The bake reached the end of the path"),
+        end_reason=StringProperty(name="End Reason", default="",
+                                  description="How the bake ended (core.matching.Simulation.end_reason)"))
+
+
+def _result_annotations():
+    fields = result_properties()
+    fields["path"] = StringProperty(name="Path", default="", description="The path object this character walked")
+    fields["target"] = StringProperty(name="Target", default="", description="The rig baked")
+    fields["seed"] = IntProperty(name="Seed", default=0, description="The performer's seed when it was baked")
+    return fields
+
+
+# One character's results in Bake All's list (scene.motion_matching.results): the figures
+# of the scene's single Results, with the path, rig and seed they belong to.
+MOTION_MATCHING_Result = type("MOTION_MATCHING_Result", (bpy.types.PropertyGroup,),
+                              {"__annotations__": _result_annotations()})
+
+
+def _performer_target_changed(self, context):
+    """Remember the rig's name: a rig deleted later is named in Bake All's message."""
+    self.target_name = self.target.name if self.target is not None else ""
+    _bake_input_changed(self, context)
+
+
+PERFORMER_SCENE = ('SCENE', "Scene", "The scene's setting")
+
+
+class MOTION_MATCHING_Performer(bpy.types.PropertyGroup):
+    """The character that walks a path, stored on the path object:
+    ``path_object.motion_matching_performer`` (public interface, keep the names). Bake All
+    bakes every path whose performer has a target. Speed and Facing 'SCENE' (the default)
+    take the scene's (Path > Speed, Speed, Drawn Speed Scale; Bake > Facing); a performer
+    with its own Speed mode takes its own Speed and Drawn Speed Scale with it."""
+    target: PointerProperty(name="Target", type=bpy.types.Object, poll=_is_armature,
+                            description="Armature that walks this path in Bake All (empty: Bake All skips "
+                            "the path)", update=_performer_target_changed)
+    target_name: StringProperty(name="Target Name", default="", options={'HIDDEN'},
+                                description="The target's name when it was picked (to name a deleted rig)")
+    seed: IntProperty(name="Seed", default=0, min=0,
+                      description="This character's variation seed, saved with the path and listed in the "
+                      "Results (the bake does not vary with it yet)", update=_bake_input_changed)
+    speed_mode: EnumProperty(
+        name="Speed", default='SCENE',
+        items=(PERFORMER_SCENE,
+               ('DRAWN', "Drawn", "Speed from how fast the stroke was drawn, times this performer's Drawn "
+                "Speed Scale; a stroke without timing goes at its Speed"),
+               ('CONSTANT', "Constant", "This performer's Speed along the whole path")),
+        update=_bake_input_changed)
+    speed: FloatProperty(name="Speed", default=D.SPEED_M_S, min=0.1, max=8.0, unit='VELOCITY',
+                         description="Constant speed along the path (m/s)", update=_bake_input_changed)
+    drawn_speed_scale: FloatProperty(
+        name="Drawn Speed Scale", default=D.DRAWN_SPEED_SCALE, min=0.05, max=20.0,
+        description="Multiplier from drawing speed to character speed", update=_bake_input_changed)
+    facing: EnumProperty(
+        name="Facing", default='SCENE',
+        items=(PERFORMER_SCENE,
+               ('PACE', "Pace Network", "Future facing predicted by the pace network"),
+               ('TANGENT', "Path Tangent", "Future facing along the path tangent")), update=_bake_input_changed)
+
+
 class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
     # --- database -------------------------------------------------------
     source_collection: PointerProperty(
@@ -149,20 +232,15 @@ class MOTION_MATCHING_SceneSettings(bpy.types.PropertyGroup):
                        description="Bake again whenever the stroke, the marks or the settings change, replacing "
                        "only the previous live result (turn off, or press Esc, to stop)", update=_live_toggled)
 
-    # --- results of the last bake ---------------------------------------
-    result_action: StringProperty(name="Baked Action", default="")
-    result_frames: IntProperty(name="Frames", default=0)
-    result_path_error_mean: FloatProperty(name="Mean Path Error", default=0.0, unit='LENGTH')
-    result_path_error_max: FloatProperty(name="Max Path Error", default=0.0, unit='LENGTH')
-    result_foot_sliding: FloatProperty(name="Foot Sliding", default=0.0, unit='VELOCITY')
-    result_transitions_per_second: FloatProperty(name="Transitions per Second", default=0.0)
-    result_end_distance: FloatProperty(name="End Distance", default=0.0, unit='LENGTH')
-    result_facing_fell_back: StringProperty(name="Facing Fell Back", default="",
-                                            description="Marks whose facing target the clips could not keep")
-    result_arrived: BoolProperty(name="Arrived", default=False,
-                                 description="The last bake reached the end of the path")
-    result_end_reason: StringProperty(name="End Reason", default="",
-                                      description="How the last bake ended (core.matching.Simulation.end_reason)")
+    # --- results of the last bake: 'result_' + each name of result_properties(), added below
+
+    # --- Bake All's results, one row per character (operators/bake_all.py)
+    results: CollectionProperty(type=MOTION_MATCHING_Result, name="Results per Character")
+    results_index: IntProperty(name="Active Result", default=0, min=0)
+
+
+MOTION_MATCHING_SceneSettings.__annotations__.update(
+    {"result_" + name: prop for name, prop in result_properties().items()})
 
 
 WEIGHT_PROPERTIES = {group: "weight_" + group for group in
@@ -217,7 +295,8 @@ class MOTION_MATCHING_Mark(bpy.types.PropertyGroup):
                                 update=_bake_input_changed)
 
 
-classes = (MOTION_MATCHING_SceneSettings, MOTION_MATCHING_BoneMap, MOTION_MATCHING_Mark)
+classes = (MOTION_MATCHING_Result, MOTION_MATCHING_SceneSettings, MOTION_MATCHING_BoneMap, MOTION_MATCHING_Mark,
+           MOTION_MATCHING_Performer)
 
 
 def register():
@@ -226,6 +305,7 @@ def register():
     bpy.types.Scene.motion_matching = PointerProperty(type=MOTION_MATCHING_SceneSettings)
     bpy.types.Armature.motion_matching_bone_map = PointerProperty(type=MOTION_MATCHING_BoneMap)
     bpy.types.Object.motion_matching_marks = CollectionProperty(type=MOTION_MATCHING_Mark)
+    bpy.types.Object.motion_matching_performer = PointerProperty(type=MOTION_MATCHING_Performer)
     # Removing or moving a mark sets the active one (operators/marks.py): the collection's
     # change itself reports nothing, so this tags for Live too (the signature decides).
     bpy.types.Object.motion_matching_marks_index = IntProperty(name="Active Mark", default=0, min=0,
@@ -239,6 +319,7 @@ def register():
 def unregister():
     del bpy.types.Object.motion_matching_clip_tags
     del bpy.types.Object.motion_matching_marks_index
+    del bpy.types.Object.motion_matching_performer
     del bpy.types.Object.motion_matching_marks
     del bpy.types.Armature.motion_matching_bone_map
     del bpy.types.Scene.motion_matching

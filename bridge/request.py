@@ -475,3 +475,24 @@ def from_scene(scene, cache_dir=None, **changes):
         fields.setdefault("target_bone_map", tuple(sorted(retarget.stored_map(target).items())))
         fields.setdefault("reference_frame", retarget.reference_frame(target))
     return BakeRequest(**fields)
+
+
+def performer_changes(path_object):
+    """The BakeRequest fields a path's performer (path_object.motion_matching_performer,
+    properties.MOTION_MATCHING_Performer) sets over the scene's: its target and the path,
+    then its speed settings (mode, speed, drawn speed scale) unless its Speed is 'SCENE',
+    and its facing unless its Facing is 'SCENE'."""
+    performer = path_object.motion_matching_performer
+    changes = dict(target=performer.target, path_object=path_object)
+    if performer.speed_mode != 'SCENE':
+        changes.update(speed_mode=performer.speed_mode, speed_m_s=performer.speed,
+                       drawn_speed_scale=performer.drawn_speed_scale)
+    if performer.facing != 'SCENE':
+        changes["facing"] = performer.facing
+    return changes
+
+
+def for_performer(scene, path_object, cache_dir=None, **changes):
+    """The BakeRequest of the performer on `path_object`: from_scene with the performer's
+    fields (performer_changes) over the scene's; fields in `changes` replace both."""
+    return from_scene(scene, cache_dir, **{**performer_changes(path_object), **changes})

@@ -3,9 +3,9 @@
 
 from .. import preferences
 from ..bridge import preview
-from . import import_mocap, build_database, train_pace_network, add_path, bake, marks, live
+from . import import_mocap, build_database, train_pace_network, add_path, bake, bake_all, marks, live
 
-_modules = (import_mocap, build_database, train_pace_network, add_path, bake, marks, live)
+_modules = (import_mocap, build_database, train_pace_network, add_path, bake, bake_all, marks, live)
 
 
 def register():

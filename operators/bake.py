@@ -8,7 +8,7 @@ BakeResult. Every user-facing problem arrives as a MotionMatchingError.
 
 import bpy
 
-from .. import preferences
+from .. import preferences, properties
 from ..bridge import bake as bake_bridge
 from ..bridge import mocap, request as bake_request
 from ..core.errors import STOPS
@@ -17,19 +17,12 @@ from .modal import ModalProgress, is_interactive
 STEP_BUDGET_S = 0.05       # work per timer event: the UI stays responsive and Esc is seen
 
 
-def store_results(settings, result):
-    """The figures the Results panel shows, on the scene (saved with the .blend)."""
-    figures = result.figures
-    settings.result_action = result.action.name
-    settings.result_frames = figures["keyed_frames"]
-    settings.result_path_error_mean = figures["path_error_mean_m"]
-    settings.result_path_error_max = figures["path_error_max_m"]
-    settings.result_foot_sliding = figures["foot_sliding_m_s"]
-    settings.result_transitions_per_second = figures["transitions_per_s"]
-    settings.result_end_distance = figures["end_distance_m"]
-    settings.result_facing_fell_back = figures.get("facing_fell_back", "")
-    settings.result_arrived = figures["arrived"]
-    settings.result_end_reason = figures["end_reason"]
+def store_results(owner, result, prefix="result_"):
+    """The figures the Results panel shows, saved with the .blend: on the scene
+    (scene.motion_matching.result_*), or without `prefix` on a row of Bake All's list."""
+    setattr(owner, prefix + "action", result.action.name)
+    for name, key in properties.RESULT_FIGURES.items():
+        setattr(owner, prefix + name, result.figures.get(key, ""))
 
 
 class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):

@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Sidebar panels (3D Viewport > Sidebar > Motion) and the viewport overlay."""
 
-from . import main, overlay
+from . import main, crowd, overlay
 
-_modules = (main, overlay)
+_modules = (main, crowd, overlay)
 
 
 def register():

@@ -159,13 +159,10 @@ def result_rows(scene):
                                                                    scene.render.fps_base)
 
 
-def stored_figures(settings):
-    """The figures of the last bake as operators.bake.store_results saved them on the scene."""
-    return dict(keyed_frames=settings.result_frames, path_error_mean_m=settings.result_path_error_mean,
-                path_error_max_m=settings.result_path_error_max, foot_sliding_m_s=settings.result_foot_sliding,
-                transitions_per_s=settings.result_transitions_per_second,
-                end_distance_m=settings.result_end_distance, arrived=settings.result_arrived,
-                end_reason=settings.result_end_reason, facing_fell_back=settings.result_facing_fell_back)
+def stored_figures(owner, prefix="result_"):
+    """The figures of a bake as operators.bake.store_results saved them: on the scene, or
+    without `prefix` on a row of Bake All's list (scene.motion_matching.results)."""
+    return {key: getattr(owner, prefix + name) for name, key in properties.RESULT_FIGURES.items()}
 
 
 # --- panels ---------------------------------------------------------------------------

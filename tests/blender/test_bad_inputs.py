@@ -438,6 +438,41 @@ def setup_linked_target(t):
     t.settings.target = ob
 
 
+def bake_all(t):
+    bpy.ops.motion_matching.bake_all()
+
+
+def performers(*casting):
+    """Bake All's cast: (path name, rig name or None) pairs; the scene's 'Suite Path' is
+    kept, any other path is drawn 1 m to the character's left of it."""
+    def setup(t):
+        for i, (path, rig) in enumerate(casting):
+            ob = bpy.data.objects.get(path) or t.path([[0, 1 + i], [4, 1 + i]], path)
+            ob.motion_matching_performer.target = bpy.data.objects[rig] if rig else None
+    return setup
+
+
+def linked_duplicate(t, name="Extra"):
+    """A copy of the Character sharing its armature (Alt+D), in the scene."""
+    rig = t.target.copy()
+    rig.name = name
+    t.scene.collection.objects.link(rig)
+    return rig
+
+
+def setup_performer_rig_removed(t):
+    linked_duplicate(t)
+    performers(("Suite Path", "Extra"))(t)
+    bpy.data.objects.remove(bpy.data.objects["Extra"])
+
+
+def setup_performer_rig_deleted_from_the_scene(t):
+    linked_duplicate(t)
+    performers(("Suite Path", "Extra"))(t)
+    select(bpy.data.objects["Extra"])
+    bpy.ops.object.delete()            # the performer's pointer keeps the object, in no scene
+
+
 ROWS = [
     # --- Import -------------------------------------------------------------------------
     Row("import_truncated_bvh", 'empty', nothing, lambda t: with_good(t, truncated_walk(t)), ("is truncated",)),
@@ -598,6 +633,19 @@ ROWS = [
         ("past blender's last frame 1048574", "lower frame start or max length")),
     Row("bake_stopped_at_the_cap", 'baking', set_setting(max_duration=2.0), bake,
         ("did not reach the path's end", "max length 2 s cap", "m from it"), level='WARNING', unchanged=False),
+    # --- Bake All: one path per character (issue 27) ---------------------------------------
+    Row("bake_all_without_any_performer", 'baking', nothing, bake_all, ("no path in the scene has a performer",)),
+    Row("bake_all_two_performers_on_one_rig", 'baking',
+        performers(("Suite Path", "Character"), ("Second Path", "Character")), bake_all,
+        ("paths 'second path' and 'suite path' both have rig 'character'", "one rig walks one path")),
+    Row("bake_all_performer_rig_removed", 'baking', setup_performer_rig_removed, bake_all,
+        ("performer of path 'suite path' lost its rig 'extra'", "deleted")),
+    Row("bake_all_performer_rig_deleted_from_the_scene", 'baking', setup_performer_rig_deleted_from_the_scene,
+        bake_all, ("performer of path 'suite path' holds rig 'extra'", "deleted from the scene")),
+    Row("bake_all_skips_a_path_without_performer", 'baking',
+        performers(("Suite Path", "Character"), ("Second Path", None)), bake_all,
+        ("skipped 1 path(s) without a performer target: 'second path'", "baked 1 character(s)"),
+        level='INFO', unchanged=False),
     # --- Directing marks (issue 18) -----------------------------------------------------
     Row("mark_timing_out_of_order", 'baking', marks((1.0, dict(frame=60)), (3.0, dict(frame=40))), bake,
         ("mark 2 (frame 40)", "after mark 1 (frame 60)", "frame order")),
