@@ -140,18 +140,20 @@ def continue_from(r, ob, scene, frame, fps):
     return inertialize.state_between(rotations, location, fps)
 
 
-def transfer(r, db, source_baked, origin_xy, use_foot_locking, start=None, halflife_s=0.0):
+def transfer(r, db, source_baked, origin_xy, use_foot_locking, start=None, halflife_s=0.0, lock_settings=None):
     """BakedMotion on the target's keyed bones (keyed_names(r)): the source bake (posed
     on the capture skeleton in capture space) transferred; with `start` (continue_from:
     animation before Frame Start) it starts from that pose and velocity, inertialized
     with halflife_s (core.retarget.Retargeter.continued); then with foot locking the legs
-    re-solved on the target (core.footlock.lock_feet), eased in from the start's pose."""
+    re-solved on the target (core.footlock.lock_feet with lock_settings, a
+    FootLockSettings or None), eased in from the start's pose."""
     baked = r.transfer(source_baked.world_rotations, source_baked.world_positions, origin_xy,
                        rows=source_baked.rows, fps=source_baked.fps)
     if start is not None:
         baked = r.continued(baked, start, halflife_s)
     if use_foot_locking:
-        baked = r.plant_feet(baked, db, ease_in_s=footlock.CONTINUE_EASE_IN_S if start is not None else 0.0)
+        baked = r.plant_feet(baked, db, ease_in_s=footlock.CONTINUE_EASE_IN_S if start is not None else 0.0,
+                             settings=lock_settings)
     return baked
 
 

@@ -19,7 +19,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..core import features as feat
-from ..core import fk, footlock, inertialize, output, quat
+from ..core import fk, footlock, inertialize, output, quat, stride_warp
 from ..core.ground import scaled_about as ground_scaled_about
 from ..core.errors import MotionMatchingError
 from ..core.retarget import about_start, object_scale, scaled_about
@@ -153,7 +153,8 @@ class CaptureTarget:
         if use_foot_locking:
             ease_in_s = footlock.CONTINUE_EASE_IN_S if continued is not None else 0.0
             yield "foot_locking", footlock.lock_feet(self.db, baked, self.skeleton, world, ease_in_s=ease_in_s,
-                                                     ground=ground_scaled_about(ground, origin_xy, self.scale))
+                                                     ground=ground_scaled_about(ground, origin_xy, self.scale),
+                                                     settings=stride_warp.foot_lock_settings(sim.stride_scale))
 
     def at_target_size(self, baked, origin_xy):
         """`baked` scaled from the capture's size to the rig's (by its object scale about origin_xy)."""
@@ -220,13 +221,15 @@ class RetargetedTarget:
         `ground`, a core.ground.HeightField in world metres, when given)."""
         baked = output.assemble(self.db, sim, self.skeleton, np.eye(4), halflife_s)
         yield "pose", baked
+        lock = stride_warp.foot_lock_settings(sim.stride_scale)
         if ground is None or not use_foot_locking:
             yield "retarget", retarget.transfer(self.retargeter, self.db, baked, origin_xy, use_foot_locking,
-                                                continued, halflife_s)
+                                                continued, halflife_s, lock_settings=lock)
             return
         moved = retarget.transfer(self.retargeter, self.db, baked, origin_xy, False, continued, halflife_s)
         ease_in_s = footlock.CONTINUE_EASE_IN_S if continued is not None else 0.0
-        yield "retarget", self.retargeter.plant_feet(moved, self.db, ease_in_s=ease_in_s, ground=ground)
+        yield "retarget", self.retargeter.plant_feet(moved, self.db, ease_in_s=ease_in_s, ground=ground,
+                                                     settings=lock)
 
     def at_target_size(self, baked, origin_xy):
         """`baked` as it is: the transfer posed it at the target's size."""

@@ -298,13 +298,13 @@ class Retargeter:
         rotations, location = continued_channels(baked.rotations, baked.root_location, start, baked.fps, halflife_s)
         return self.posed(rotations, location, baked.rows, baked.fps)
 
-    def plant_feet(self, baked, db, ease_in_s=0.0, ground=None):
+    def plant_feet(self, baked, db, ease_in_s=0.0, ground=None, settings=None):
         """The target's legs re-solved by core.footlock.lock_feet (two-bone IK on its thigh,
         shin and foot), with the database `db` (a core.database.Database, or anything with
         roles, contacts and toe_height (N, 2)) the bake played: toe tips in contact stay
         where they landed, every toe tip at the capture's toe height scaled by k; feet
-        keep their world rotation. ease_in_s, ground: lock_feet's (a bake continuing an
-        animation; a core.ground.HeightField to stand on)."""
+        keep their world rotation. ease_in_s, ground, settings: lock_feet's (a bake
+        continuing an animation; a core.ground.HeightField to stand on; a FootLockSettings)."""
         toe_height = np.asarray(db.toe_height) * self.scale
         stand = stand_toe_height_m(db) if all(hasattr(db, n) for n in ("clip_starts", "clip_names", "gait")) \
             else None
@@ -317,7 +317,8 @@ class Retargeter:
             toe_height = toe_height + (reference - stand * self.scale)[None, :]
         changes = dict(roles=self.reduced_roles, toe_height=toe_height)
         legs = replace(db, **changes) if is_dataclass(db) else _LegData(contacts=db.contacts, **changes)
-        return lock_feet(legs, baked, self.skeleton, self.world, ease_in_s=ease_in_s, ground=ground)
+        return lock_feet(legs, baked, self.skeleton, self.world, ease_in_s=ease_in_s, ground=ground,
+                         settings=settings)
 
     def toe_tips(self, baked):
         """World toe tips (T, 2, 3) (left, right) of a BakedMotion on self.skeleton."""

@@ -21,6 +21,7 @@ with a continuous rate, so the root's acceleration has no step and the joints no
 import numpy as np
 
 from . import gait
+from .footlock import FootLockSettings
 from .spring import decay_spring_damper_exact
 
 # --- tunables ------------------------------------------------------------------------------
@@ -63,6 +64,19 @@ def has_stops(db, after_moving_s=STOP_AFTER_MOVING_S):
         if np.any((clip == gait.STAND) & (moved >= moving_frames)):
             return True
     return False
+
+
+def foot_lock_settings(stride_scale):
+    """The foot lock (core.footlock.FootLockSettings) for a bake whose root motion had the
+    stride scales (T,) (Simulation.stride_scale), or None for the default lock. A warped
+    bake's strides are longer or shorter than its clips' on purpose: its planted feet are
+    out of the animation's reach by design, and the lock's move of the body toward them
+    (hips_shift_max_m) would undo the warp and pop at every clip switch (Bandai Namco
+    alone, foot locking on, figure-8 / zigzag / radius-2.5 circle: 246 / 185 / 163 m/s^2
+    with the move, 131 / 120 / 116 without); the legs stretch (soft reach) instead."""
+    if stride_scale is None or np.all(np.asarray(stride_scale) == 1.0):
+        return None
+    return FootLockSettings(hips_shift_max_m=0.0)
 
 
 class StrideWarp:

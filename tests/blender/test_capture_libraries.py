@@ -98,15 +98,13 @@ def test_the_library_builds_with_automatic_units_and_holds_the_hips_locomotion(a
 # Every suite path. The library's turning walks go 0.8-1.0 m/s and none of its clips stops:
 # the stride warp (core.stride_warp, on for a library without stops) keeps the drawn speed
 # on the 1.3-1.4 m/s curves (0.72-0.84 of it unwarped) and brings the character to rest at
-# the end (it walked 0.5 m past it). Foot locking still pops on the tight curves (below).
+# the end (it walked 0.5 m past it); its foot lock does not move the body toward planted
+# feet (core.stride_warp.foot_lock_settings: with that move the tight curves popped at
+# 163-246 m/s^2).
 PATHS = tuple(path_suite.SUITE)
-# Largest joint acceleration read back (m/s^2), foot locking on, where it is over the suite's
-# 150: the foot lock's re-solve of the legs at clip switches (with foot locking off the same
-# bakes stay under 70 m/s^2; the source takes under 130).
-POPS_OVER_LIMIT = {"circle_r2.5": 163, "zigzag": 185, "figure8": 246}
-# Largest path error (m) where it is over the suite's limit: the figure-8's tight lobes at
-# the warped speed (0.47 m at 0.76 of the drawn speed unwarped).
-PATH_ERROR_OVER_LIMIT = {"figure8": 0.54}
+# Speed / drawn speed where it is under the suite's 0.8: the zigzag's 90-degree corners,
+# where the library's walks turn slowly (0.58 unwarped).
+SPEED_UNDER_LIMIT = {"zigzag": 0.75}
 
 
 def bake_suite_path(addon, bandai, name):
@@ -125,9 +123,8 @@ def bake_suite_path(addon, bandai, name):
 @pytest.mark.parametrize("name", PATHS)
 def test_bakes_on_the_library_rig_follow_suite_paths_within_the_suite_limits(addon, bandai, standing_start, name):
     """Baked onto a clip of the library (its skeleton: joint_Root above Hips), read back:
-    path error (its largest on the paths not in PATH_ERROR_OVER_LIMIT), speed 0.8-1.2 of
-    the drawn speed, end distance (arrived), toe sliding, and the joint accelerations of
-    the paths not in POPS_OVER_LIMIT."""
+    path error, speed 0.8-1.2 of the drawn speed (but on the paths in SPEED_UNDER_LIMIT),
+    end distance (arrived), toe sliding, joint acceleration."""
     db, target = bandai["db"], bandai["target"]
     metrics = addon.core.metrics
     heads, tips, result = bake_suite_path(addon, bandai, name)
@@ -143,29 +140,28 @@ def test_bakes_on_the_library_rig_follow_suite_paths_within_the_suite_limits(add
     along = np.arange(len(hips)) >= int(goals.skip_s(name) * FPS)
     error = metrics.distance_to_polyline(hips[:, :2], path.points)
     assert error[along].mean() <= goals.PATH_ERROR_MEAN_M, (name, error[along].mean())
-    if name not in PATH_ERROR_OVER_LIMIT:
-        assert error[along].max() <= goals.path_error_max_m(name), (name, error[along].max())
+    assert error[along].max() <= goals.path_error_max_m(name), (name, error[along].max())
     assert np.linalg.norm(hips[-1, :2] - path.points[-1]) <= goals.END_DISTANCE_M, name
     assert result.simulation.end_reason == 'arrived', (name, result.simulation.end_reason)
     speed = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean()
     drawn = path.speed_at(progress[moving]).mean()
-    assert abs(speed / drawn - 1.0) <= goals.SPEED_RATIO_TOLERANCE, (name, speed, drawn)
+    if name not in SPEED_UNDER_LIMIT:
+        assert abs(speed / drawn - 1.0) <= goals.SPEED_RATIO_TOLERANCE, (name, speed, drawn)
     assert metrics.foot_sliding(tips, FPS) <= harness.source_sliding(addon, db, target), name
-    if name not in POPS_OVER_LIMIT:
-        assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2, name
+    assert metrics.max_joint_acceleration(heads, db.roles["hips"], FPS) <= goals.MAX_JOINT_ACCELERATION_M_S2, name
 
 
 @needs_bandai
-@pytest.mark.xfail(strict=True, reason="over the suite's limits on the library's tight curves: foot locking "
-                                        "pops (POPS_OVER_LIMIT), the figure-8's path error (PATH_ERROR_OVER_LIMIT)")
-@pytest.mark.parametrize("name", sorted(set(POPS_OVER_LIMIT) | set(PATH_ERROR_OVER_LIMIT)))
-def test_bakes_on_the_library_rig_meet_the_limits_left_out_above(addon, bandai, standing_start, name):
+@pytest.mark.xfail(strict=True, reason="under the suite's 0.8 of the drawn speed (SPEED_UNDER_LIMIT)")
+@pytest.mark.parametrize("name", sorted(SPEED_UNDER_LIMIT))
+def test_bakes_on_the_library_rig_keep_the_drawn_speed_on_sharp_corners(addon, bandai, standing_start, name):
     heads, _, result = bake_suite_path(addon, bandai, name)
+    path, metrics = result.path, addon.core.metrics
     hips = heads[:, bandai["db"].roles["hips"]]
-    error = addon.core.metrics.distance_to_polyline(hips[:, :2], result.path.points)[int(goals.skip_s(name) * FPS):]
-    acceleration = addon.core.metrics.max_joint_acceleration(heads, bandai["db"].roles["hips"], FPS)
-    assert acceleration <= goals.MAX_JOINT_ACCELERATION_M_S2, (name, acceleration)
-    assert error.max() <= goals.path_error_max_m(name), (name, error.max())
+    progress = np.asarray(result.simulation.path_s)[:len(hips)]
+    moving = (np.arange(len(hips)) >= FPS) & (progress < path.length - 1.5)
+    ratio = metrics.smoothed_speed(hips[:, :2], FPS)[moving].mean() / path.speed_at(progress[moving]).mean()
+    assert abs(ratio - 1.0) <= goals.SPEED_RATIO_TOLERANCE, (name, ratio)
 
 
 def add_marks(ob, marks):

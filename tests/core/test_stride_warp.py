@@ -65,3 +65,14 @@ def test_a_library_has_stops_when_a_clip_stands_after_walking():
     assert not stride_warp.has_stops(starting)
     assert stride_warp.has_stops(stopping)
     assert not stride_warp.has_stops(two)
+
+
+def test_a_warped_bake_locks_its_feet_without_moving_the_body_toward_them():
+    """The warp stretches strides on purpose: the lock's body move toward out-of-reach
+    planted feet (FootLockSettings.hips_shift_max_m) would undo it and pop."""
+    from core import footlock
+    assert stride_warp.foot_lock_settings(None) is None                  # not simulated by a Matcher
+    assert stride_warp.foot_lock_settings(np.ones(90)) is None           # unwarped: the default lock
+    settings = stride_warp.foot_lock_settings(np.r_[np.ones(30), np.linspace(1.0, 1.3, 60)])
+    assert settings.hips_shift_max_m == 0.0
+    assert settings.soft_reach_m == footlock.FootLockSettings().soft_reach_m   # the rest as default
