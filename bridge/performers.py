@@ -46,7 +46,7 @@ def performers(scene):
         if rig is None:
             skipped.append(ob.name)
             continue
-        if scene.objects.get(rig.name) != rig:
+        if scene not in rig.users_scene:           # (by identity: a linked rig and its override share a name)
             raise PerformerError(f"The performer of path '{ob.name}' holds rig '{rig.name}', which was deleted from "
                                  f"the scene. Pick another Target in the path's Performer, or clear it")
         key = rig.as_pointer()

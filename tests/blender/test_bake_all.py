@@ -161,14 +161,113 @@ def test_the_panels_list_performers_and_characters(addon, crowd):
         assert getattr(bpy.types, name).bl_parent_id in ("MOTION_MATCHING_PT_path", "MOTION_MATCHING_PT_results")
 
 
+class DrawnLayout:
+    """Records a panel's labels and fails on a property or operator Blender does not have."""
+
+    def __init__(self, log):
+        self.log = log
+
+    def __getattr__(self, name):         # row, column, split, ...: a sub-layout
+        return lambda *args, **kwargs: DrawnLayout(self.log)
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def prop(self, data, prop, **kwargs):
+        assert prop in data.bl_rna.properties, prop
+        self.log.append(("prop", prop))
+
+    def operator(self, idname, **kwargs):
+        assert hasattr(bpy.types, "MOTION_MATCHING_OT_" + idname.split(".")[1]), idname
+        self.log.append(("operator", idname))
+
+
+def draw(panel_name):
+    log = []
+    panel = type("Drawn", (), {"layout": DrawnLayout(log)})()
+    getattr(bpy.types, panel_name).draw(panel, bpy.context)
+    return log
+
+
+def test_the_performer_and_characters_panels_draw(crowd):
+    _, _, paths, _, _ = crowd
+    view_layer = bpy.context.view_layer
+    active = view_layer.objects.active
+    try:
+        view_layer.objects.active = paths["Path B"]
+        log = draw("MOTION_MATCHING_PT_path_performer")
+        assert {("prop", p) for p in ("target", "seed", "speed_mode", "speed", "drawn_speed_scale", "facing")} <= \
+            set(log) and ("operator", "motion_matching.bake_all") in log
+        view_layer.objects.active = None
+        assert ("label", "Select a path object to give it a performer") in draw("MOTION_MATCHING_PT_path_performer")
+    finally:
+        view_layer.objects.active = active
+    labels = [text for kind, text in draw("MOTION_MATCHING_PT_results_characters") if kind == "label"]
+    assert [text for text in labels if text.startswith("Path ") and ": " in text] == \
+        [f"{name}: Rig {name[-1]}, error {r.path_error_mean:.2f} m" for name, r in
+         zip(CAST, bpy.context.scene.motion_matching.results)]
+    assert "Path Error" in labels and "Seed" in labels
+
+
+def test_two_library_overrides_of_one_rig_each_get_their_own_action(addon, crowd, tmp_path):
+    """One character asset linked from a library, overridden twice (Object > Library
+    Override > Make): two performers, two actions."""
+    db, rigs, _, _, _ = crowd
+    scene = bpy.context.scene
+    library = tmp_path / "character_asset.blend"
+    bpy.data.libraries.write(str(library), {rigs["Path C"]}, fake_user=True)
+    with bpy.data.libraries.load(str(library), link=True) as (_, linked):
+        linked.objects = ["Rig C"]
+    asset = linked.objects[0]
+    overrides, paths = [], []
+    for i in range(2):
+        rig = asset.override_create(remap_local_usages=False)
+        rig.name = f"Extra {i}"
+        scene.collection.objects.link(rig)
+        rig.location = (0.0, -SPACING_M * (i + 1), 0.0)
+        overrides.append(rig)
+    bpy.context.view_layer.update()
+    hidden = [ob for ob in scene.objects if ob.type in ('GREASEPENCIL', 'CURVE')]
+    saved = {ob.name: ob.motion_matching_performer.target for ob in hidden}
+    for ob in hidden:                         # only the two extras bake here
+        ob.motion_matching_performer.target = None
+    try:
+        for i, rig in enumerate(overrides):
+            assert rig.override_library is not None and rig.data == asset.data
+            position, heading = harness.character_start(addon, rig)
+            points, times = path_suite.SUITE["straight_walk"]()
+            ob = harness.make_path(addon, path_suite.place(points, position, heading), times, f"Extra Path {i}")
+            ob.motion_matching_performer.target = rig
+            paths.append(ob)
+        assert bpy.ops.motion_matching.bake_all() == {'FINISHED'}
+        actions = [rig.animation_data.action for rig in overrides]
+        assert actions[0] != actions[1] and all(a.library is None for a in actions)
+        assert [r.path for r in scene.motion_matching.results] == ["Extra Path 0", "Extra Path 1"]
+        for rig, action, ob, row in zip(overrides, actions, paths, scene.motion_matching.results):
+            heads, _ = harness.read_back(rig, action, db.bone_names, [])
+            path = path_as_baked(addon, ob, db)
+            error = addon.core.metrics.distance_to_polyline(heads[:, db.roles["hips"], :2], path.points)[FPS:]
+            assert error.mean() <= goals.PATH_ERROR_MEAN_M and row.path_error_mean == pytest.approx(error.mean(),
+                                                                                                     abs=1e-4)
+    finally:
+        for ob in paths + overrides:
+            bpy.data.objects.remove(ob)
+        for name, rig in saved.items():
+            bpy.data.objects[name].motion_matching_performer.target = rig
+
+
 def test_performers_and_results_are_saved_with_the_blend(crowd, tmp_path):
     """(Last in the file: it opens the saved copy in place of the module's scene.)"""
-    _, rigs, _, _, _ = crowd
     saved = tmp_path / "crowd.blend"
+
+    def rows():
+        return [(r.path, r.target, r.seed, r.action, r.frames, r.path_error_mean, r.arrived)
+                for r in bpy.context.scene.motion_matching.results]
+    before = rows()
+    assert before
     bpy.ops.wm.save_as_mainfile(filepath=str(saved), copy=True)
     bpy.ops.wm.open_mainfile(filepath=str(saved))
     for name, (_, seed, _) in CAST.items():
         performer = bpy.data.objects[name].motion_matching_performer
         assert (performer.target.name, performer.seed) == ("Rig " + name[-1], seed)
-    assert [(r.path, r.target, r.seed) for r in bpy.context.scene.motion_matching.results] == \
-        [(name, "Rig " + name[-1], seed) for name, (_, seed, _) in CAST.items()]
+    assert rows() == before
