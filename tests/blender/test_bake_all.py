@@ -148,6 +148,57 @@ def test_esc_puts_every_rig_back(addon, crowd):
     assert job.results == []
 
 
+@pytest.mark.parametrize("escape", [False, True])
+def test_the_modal_bake_all_steps_to_the_end_or_escapes(addon, crowd, monkeypatch, escape):
+    """The operator's modal loop (timer events, one step each): one progress bar from 0 to
+    100 over every character, reported like execute(); Esc once the first character is
+    keyed and the second under way puts every rig back (nothing changed)."""
+    from types import SimpleNamespace
+    _, rigs, _, _, _ = crowd
+    module = importlib.import_module(addon.__name__ + ".operators.bake_all")
+    monkeypatch.setattr(module, "STEP_BUDGET_S", 0.0)
+    op_class = module.MOTION_MATCHING_OT_bake_all
+
+    class Operator:
+        modal, _finish, _fail, step_for = op_class.modal, op_class._finish, op_class._fail, op_class.step_for
+
+        def __init__(self):
+            self.reports, self.ended = [], False
+
+        def report(self, level, message):
+            self.reports.append((next(iter(level)), message))
+
+        def end_modal(self, context):
+            self.ended = True
+
+    progress = []
+    context = SimpleNamespace(scene=bpy.context.scene, window_manager=SimpleNamespace(progress_update=progress.append))
+    before = {name: (rig.animation_data.action, rig.animation_data.action_slot) for name, rig in rigs.items()}
+    actions = len(bpy.data.actions)
+    op = Operator()
+    op._job = addon.bridge.performers.BakeAllJob(bpy.context.scene)
+    op._steps = op._job.run()
+    state = {'RUNNING_MODAL'}
+    try:
+        while state == {'RUNNING_MODAL'}:
+            state = op.modal(context, SimpleNamespace(type='ESC' if escape and progress and progress[-1] > 50 else
+                                                      'TIMER'))
+        assert op.ended and progress == sorted(progress) and len(progress) > 30
+        if escape:
+            assert state == {'CANCELLED'} and op.reports == [('WARNING', "Bake All cancelled; nothing was changed")]
+            assert len(bpy.data.actions) == actions
+            assert {name: (rig.animation_data.action, rig.animation_data.action_slot)
+                    for name, rig in rigs.items()} == before
+        else:
+            assert state == {'FINISHED'} and progress[-1] == 100
+            assert op.reports[-1][0] == 'INFO' and op.reports[-1][1].startswith("Baked 3 character(s)")
+            assert [r.action for r in bpy.context.scene.motion_matching.results] == \
+                [rigs[name].animation_data.action.name for name in CAST]
+    finally:
+        for name, rig in rigs.items():
+            rig.animation_data.action, rig.animation_data.action_slot = before[name]
+
+
 def test_the_panels_list_performers_and_characters(addon, crowd):
     crowd_panels = importlib.import_module(addon.__name__ + ".panels.crowd")
     scene = bpy.context.scene
