@@ -35,6 +35,15 @@ requires_torch = pytest.mark.skipif(not HAS_TORCH, reason="torch is not installe
                                     "(training says how to install it: tested without torch)")
 os.environ["BLENDER_USER_RESOURCES"] = _USER_RESOURCES
 
+# A folder shared by every process of one run (pytest-xdist's workers inherit it from the
+# process that starts them): what is made once per run, such as the Rigify rig
+# (devkit.harness.share_rigify_rigs), is kept there; the process that made it removes it.
+_SHARED_ENV = "PMM_TEST_SHARED_DIR"
+_OWNS_SHARED = _SHARED_ENV not in os.environ
+if _OWNS_SHARED:
+    os.environ[_SHARED_ENV] = tempfile.mkdtemp(prefix="pmm_run_")
+SHARED_DIR = os.environ[_SHARED_ENV]
+
 
 def _bpy():
     import bpy  # imported lazily so that pure core tests run without Blender
@@ -48,6 +57,7 @@ def addon():
     _bpy()
     from devkit import harness
     module = harness.load_addon(REPO_MODULE)
+    harness.share_rigify_rigs(SHARED_DIR)
     yield module
     harness.unload_addon(module)
 
@@ -62,9 +72,31 @@ def scene(addon):
 
 _EXIT_STATUS = {}
 
+# PMM_TEST_CPU_LOG=file: each test's CPU seconds (setup, call and teardown, this process and
+# the Blenders it started) appended to `file`, a line "seconds<TAB>node id" per test: for
+# comparing the cost of tests on a machine whose wall times are noisy.
+_CPU_LOG = os.environ.get("PMM_TEST_CPU_LOG")
+
+
+def _cpu_seconds():
+    import resource
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    before = _cpu_seconds() if _CPU_LOG else 0.0
+    yield
+    if _CPU_LOG:
+        with open(_CPU_LOG, "a") as log:
+            log.write(f"{_cpu_seconds() - before:.2f}\t{item.nodeid}\n")
+
 
 def pytest_sessionfinish(session, exitstatus):
     shutil.rmtree(_USER_RESOURCES, ignore_errors=True)
+    if _OWNS_SHARED:
+        shutil.rmtree(SHARED_DIR, ignore_errors=True)
     _EXIT_STATUS["status"] = int(exitstatus)
 
 
