@@ -141,13 +141,13 @@ class BakeJob:
         self.max_duration_s = request.match.max_duration_s if request.match.max_duration_s > 0 else \
             matching.automatic_max_duration_s(self.match_path, self.db, request.match)
         check_frame_range(request.frame_start, self.max_duration_s, request.scene_fps)
-        self.ground = ground.for_bake(request, self.path, self.start[0], self.warnings)
+        self.ground = ground.for_bake(request, self.path, self.start[0], self.warnings, self.timings_s)
         if self.ground is not None and not request.use_foot_locking:
             self.warnings.append("The character walks on the ground only with Foot Locking on: baked on the flat "
                                  "floor (turn Foot Locking on)")
         self.simulation = None
         self.result = None
-        self.timings_s["prepare"] = time.perf_counter() - started
+        self.timings_s["prepare"] = time.perf_counter() - started - self.timings_s.get("ground", 0.0)
 
     def steps(self):
         """Run the simulation; yields the fraction of the path done (for progress bars).

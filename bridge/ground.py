@@ -59,57 +59,57 @@ def ground_objects(ground_object, ground_collection, target):
     return objects
 
 
-def world_triangles(objects, depsgraph):
-    """(V, 3) world vertices and (T, 3) vertex indices of the evaluated meshes' triangles."""
-    vertices, triangles, offset = [], [], 0
-    for ob in objects:
-        evaluated = ob.evaluated_get(depsgraph)
-        mesh = evaluated.to_mesh()
-        try:
-            mesh.calc_loop_triangles()
-            co = np.empty(len(mesh.vertices) * 3, np.float64)
-            mesh.vertices.foreach_get("co", co)
-            tris = np.empty(len(mesh.loop_triangles) * 3, np.int64)
-            mesh.loop_triangles.foreach_get("vertices", tris)
-            m = np.array(evaluated.matrix_world)
-        finally:
-            evaluated.to_mesh_clear()
-        vertices.append(co.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3])
-        triangles.append(tris.reshape(-1, 3) + offset)
-        offset += len(vertices[-1])
-    return np.concatenate(vertices), np.concatenate(triangles)
-
-
-def raycast_down(vertices, triangles, points_xy):
-    """Heights (N,) (NaN where no face is under) and normals (N, 3) of the highest faces
-    of the triangles (world vertices (V, 3), indices (T, 3)) under ground points (N, 2)."""
+def raycast_down(objects, depsgraph, points_xy):
+    """Heights (N,) (NaN where no face is under) and world normals (N, 3) of the highest
+    faces of the objects' evaluated meshes (modifiers applied) under world ground points
+    (N, 2). One BVHTree per object in its own space (BVHTree.FromObject, built in C); the
+    rays, straight down from above every object, are taken into that space with numpy."""
     from mathutils import Vector
     from mathutils.bvhtree import BVHTree
     heights = np.full(len(points_xy), np.nan)
     normals = np.zeros((len(points_xy), 3))
     normals[:, 2] = 1.0
-    if not len(triangles):
-        return heights, normals
-    tree = BVHTree.FromPolygons(vertices.tolist(), triangles.tolist(), all_triangles=True)
-    top = float(vertices[:, 2].max()) + RAY_START_ABOVE_M
-    down = Vector((0.0, 0.0, -1.0))
-    origin = Vector((0.0, 0.0, top))
-    cast = tree.ray_cast
-    for i, (x, y) in enumerate(points_xy.tolist()):
-        origin.x, origin.y = x, y
-        hit, normal, _, _ = cast(origin, down)
-        if hit is not None:
-            heights[i] = hit.z
-            normals[i] = normal
+    tops = [max((np.array(e.matrix_world) @ np.append(corner, 1.0))[2] for corner in e.bound_box)
+            for e in (ob.evaluated_get(depsgraph) for ob in objects)]
+    top = max(tops) + RAY_START_ABOVE_M
+    world_origins = np.column_stack([points_xy, np.full(len(points_xy), top), np.ones(len(points_xy))])
+    for ob in objects:
+        m = np.array(ob.evaluated_get(depsgraph).matrix_world)
+        inverse = np.linalg.inv(m)
+        tree = BVHTree.FromObject(ob, depsgraph)
+        origins = (world_origins @ inverse.T)[:, :3].tolist()
+        down = Vector((inverse[:3, :3] @ np.array([0.0, 0.0, -1.0])).tolist())
+        cast = tree.ray_cast
+        hits, hit_normals, index = [], [], []
+        for i, origin in enumerate(origins):
+            hit, normal, _, _ = cast(Vector(origin), down)
+            if hit is not None:
+                hits.append(hit[:])
+                hit_normals.append(normal[:])
+                index.append(i)
+        if not index:
+            continue
+        index = np.array(index)
+        z = np.asarray(hits) @ m[:3, :3].T[:, 2] + m[2, 3]
+        n = np.asarray(hit_normals) @ inverse[:3, :3]        # normals go by the inverse transpose
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        higher = ~(heights[index] >= z)                      # NaN or lower: this object's face
+        heights[index[higher]] = z[higher]
+        normals[index[higher]] = n[higher]
     return heights, normals
 
 
-def height_field(objects, points_xy, depsgraph, fallback_z=0.0):
-    """core.ground.HeightField of the objects' evaluated meshes over the grid under ground
-    points (N, 2) (the path, where the character starts)."""
-    spec = core_ground.footprint_grid(points_xy)
-    vertices, triangles = world_triangles(objects, depsgraph)
-    heights, normals = raycast_down(vertices, triangles, spec.points_xy())
+def height_field(objects, path_xy, depsgraph, fallback_z=0.0):
+    """core.ground.HeightField of the objects' evaluated meshes over the grid under the
+    path's ground points (N, 2) (with where the character starts): the cells within
+    core.ground.MARGIN_M of them raycast, the others left unsampled (flat)."""
+    spec = core_ground.footprint_grid(path_xy)
+    near = core_ground.near_cells(spec, path_xy)
+    points = spec.points_xy()
+    heights = np.full(len(points), np.nan)
+    normals = np.zeros((len(points), 3))
+    normals[:, 2] = 1.0
+    heights[near], normals[near] = raycast_down(objects, depsgraph, points[near])
     return core_ground.HeightField(spec, heights, normals, fallback_z)
 
 

@@ -95,8 +95,9 @@ class BakeResult:
     keyed: the core.output.BakedMotion the action holds: at the scene's frame rate, posed on
         the target in world space as Blender shows it (the figures are measured on it).
     hips_trajectory: (T, 3) world hips positions at the database rate.
-    timings_s: seconds per stage: prepare, simulate, pose, then foot_locking (a rig keyed
-        directly) or retarget (transfer and feet of a retargeted one), figures, write, total.
+    timings_s: seconds per stage: prepare, ground (sampling it, with a ground), simulate,
+        pose, then foot_locking (a rig keyed directly) or retarget (transfer and feet of a
+        retargeted one), figures, write, total.
     warnings: messages the user should see (cache, network fallback, cap, ...).
     network_source: 'trained' or 'shipped' for PACE bakes, else None.
     """

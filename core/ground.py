@@ -10,11 +10,12 @@ the ground is flat at fallback_z (the flat bake's floor) with normal +z.
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .errors import MotionMatchingError
 
 CELL_M = 0.05               # grid spacing: a 0.15 m kerb becomes a 5 cm ramp, a 0.28 m tread 5 cells
-MARGIN_M = 1.5              # the grid reaches this far beyond the path (the body strays off it, legs reach)
+MARGIN_M = 1.0              # the grid reaches this far beyond the path (the body strays off it, legs reach)
 MAX_CELLS = 250_000         # a longer footprint gets coarser cells (the sampling stays under a second)
 
 
@@ -36,6 +37,25 @@ class GridSpec:
         y = self.origin_xy[1] + self.cell_m * np.arange(ny)
         gx, gy = np.meshgrid(x, y)
         return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def dense_polyline(points_xy, step_m):
+    """(M, 2) the polyline through ground points (N, 2) with points at most step_m apart."""
+    p = np.asarray(points_xy, np.float64).reshape(-1, 2)
+    if len(p) < 2:
+        return p
+    counts = np.maximum(np.ceil(np.linalg.norm(np.diff(p, axis=0), axis=1) / step_m).astype(int), 1)
+    segment = np.repeat(np.arange(len(counts)), counts)
+    u = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)) / np.repeat(counts, counts)
+    return np.vstack([p[segment] + (p[segment + 1] - p[segment]) * u[:, None], p[-1:]])
+
+
+def near_cells(spec, points_xy, margin_m=MARGIN_M):
+    """(ny * nx,) bool: the cells of `spec` within margin_m of any ground point (N, 2)
+    (the path's dense points): only those are sampled (a curved path's bounding box is
+    mostly far from it)."""
+    distance, _ = cKDTree(dense_polyline(points_xy, spec.cell_m)).query(spec.points_xy(), k=1)
+    return distance <= margin_m + spec.cell_m
 
 
 def footprint_grid(points_xy, margin_m=MARGIN_M, cell_m=CELL_M, max_cells=MAX_CELLS):

@@ -389,6 +389,21 @@ def setup_ground_is_the_body(t):
     t.settings.ground_object = body
 
 
+def setup_linked_ground(t):
+    """A ground plane written to a library .blend and linked back (read-only: only read)."""
+    bpy.ops.mesh.primitive_plane_add(size=40.0)
+    plane = bpy.context.active_object
+    plane.name = "Library Ground"
+    library = t.tmp_path / "ground_library.blend"
+    bpy.data.libraries.write(str(library), {plane}, fake_user=True)
+    bpy.data.objects.remove(plane)
+    with bpy.data.libraries.load(str(library), link=True) as (source, linked):
+        linked.objects = ["Library Ground"]
+    ob = linked.objects[0]
+    t.scene.collection.objects.link(ob)
+    t.settings.ground_object = ob
+
+
 def setup_plain_armature(t):
     bpy.ops.object.armature_add()
     t.settings.target = bpy.context.active_object
@@ -599,6 +614,8 @@ ROWS = [
         unchanged=False),
     Row("bake_ground_is_the_characters_own_mesh", 'baking', setup_ground_is_the_body, bake,
         ("ground 'body' is the character's own mesh", "deformed by 'character'")),
+    Row("bake_ground_linked_from_a_library", 'baking', setup_linked_ground, bake, ("to bake", "path error"),
+        level='INFO', unchanged=False),
     Row("bake_target_not_a_humanoid", 'baking', setup_plain_armature, bake, ("does not look like a humanoid armature",)),
     Row("bake_no_database", 'baking', set_setting(database_key=""), bake, ("motion database is empty",)),
     Row("bake_character_6m_from_path", 'baking', lambda t: t.path([[0, 6], [4, 6]], "Far"), bake,

@@ -1,5 +1,6 @@
 """Walk on the scene's ground (issue 26): test grounds built here (a 10 deg ramp, a rolling
-hill of smooth noise with slopes up to 15 deg, a 0.15 m kerb up and down), a walk baked
+hill of smooth noise with slopes up to 15 deg, a 0.15 m kerb up and down, a staircase of 8
+steps of 0.17 m by 0.28 m), a walk baked
 across each through the operator on the bundled ACCAD database, the bones read back in
 world space and the surface under the feet raycast (not assumed)."""
 
@@ -85,7 +86,19 @@ def hill_max_slope_deg():
     return float(np.degrees(np.arctan(np.hypot(gx, gy).max())))
 
 
-GROUNDS = {"ramp_10deg": ramp, "hill_15deg": hill, "kerb_0.15m": kerb}
+def stairs(frame, steps=8, rise_m=0.17, run_m=0.28, start_m=2.0):
+    """A staircase up (the issue's 8 steps of 0.17 m by 0.28 m), a landing at its top."""
+    profile = [(-3.0, 0.0)]
+    for i in range(steps):
+        x = start_m + run_m * i
+        profile += [(x, rise_m * i), (x, rise_m * (i + 1))]
+    profile += [(start_m + run_m * steps, rise_m * steps), (WALK_M + 3.0, rise_m * steps)]
+    return profile_mesh("Stairs", profile, frame)
+
+
+# (Stairs: the limits below hold, but nothing yet steers the feet onto the treads: a foot
+# may stand across a nosing, stride warping is to come.)
+GROUNDS = {"ramp_10deg": ramp, "hill_15deg": hill, "kerb_0.15m": kerb, "stairs_8x0.17m": stairs}
 
 
 class Surface:

@@ -128,3 +128,17 @@ def test_a_scaled_ground_is_the_same_ground_at_the_capture_size():
     world = np.array([2.0, 1.0]) + (xy - [2.0, 1.0]) * 2.0
     assert g.heights_at(xy) == pytest.approx(f.heights_at(world) / 2.0)
     assert ground.scaled_about(f, [2.0, 1.0], 1.0) is f
+
+
+def test_only_the_cells_near_the_path_are_sampled():
+    path = np.array([[0.0, 0.0], [10.0, 10.0]])           # two points: the cells along the whole segment
+    spec = ground.footprint_grid(path, margin_m=1.0)
+    near = ground.near_cells(spec, path, margin_m=1.0)
+    pts = spec.points_xy()
+    across = np.abs(pts[:, 0] - pts[:, 1]) / np.sqrt(2.0)   # distance from the diagonal
+    inside = (pts.min(axis=1) >= 0.0) & (pts.max(axis=1) <= 10.0)
+    assert near[inside & (across < 0.9)].all() and not near[across > 1.2].any()
+    assert near.mean() < 0.35
+    dense = ground.dense_polyline(path, 0.05)
+    assert np.max(np.linalg.norm(np.diff(dense, axis=0), axis=1)) <= 0.05 + 1e-9
+    assert dense[0] == pytest.approx(path[0]) and dense[-1] == pytest.approx(path[-1])
