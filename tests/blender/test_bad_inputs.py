@@ -481,6 +481,13 @@ def setup_performer_rig_removed(t):
     bpy.data.objects.remove(bpy.data.objects["Extra"])
 
 
+def setup_far_performer(t):
+    """Two performers, the second's path 6 m to its rig's left: refused before the first is keyed."""
+    linked_duplicate(t)
+    performers(("Suite Path", "Character"))(t)
+    t.path([[0, 6], [4, 6]], "Far Path").motion_matching_performer.target = bpy.data.objects["Extra"]
+
+
 def setup_performer_rig_deleted_from_the_scene(t):
     linked_duplicate(t)
     performers(("Suite Path", "Extra"))(t)
@@ -659,6 +666,9 @@ ROWS = [
         ("performer of path 'suite path' lost its rig 'extra'", "deleted")),
     Row("bake_all_performer_rig_deleted_from_the_scene", 'baking', setup_performer_rig_deleted_from_the_scene,
         bake_all, ("performer of path 'suite path' holds rig 'extra'", "deleted from the scene")),
+    Row("bake_all_one_performer_6m_from_its_path", 'baking',
+        setup_far_performer, bake_all,
+        ("path 'far path' (extra)", "6.00 m from the path's start")),
     Row("bake_all_skips_a_path_without_performer", 'baking',
         performers(("Suite Path", "Character"), ("Second Path", None)), bake_all,
         ("skipped 1 path(s) without a performer target: 'second path'", "baked 1 character(s)"),
