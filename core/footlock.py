@@ -145,7 +145,12 @@ def _ankle_targets(skeleton, chain, grot, gpos, contact, toe_height, floor_z, dt
     # The lock holds the tip in place on the ground plane; its height is the one the
     # source clip had (the contact may begin a little above the floor, and blending two
     # clips after a jump would otherwise skim a swinging foot along it).
-    floor = floor_z if ground is None else ground_contact.foot_floor(ground, targets[:, :2], contact, 1.0 / dt)
+    if ground is None:
+        floor = floor_z
+    else:                        # the sole's ball and heel (ankle) moved with the held tip
+        held = targets[:, :2] - tip[:, :2]
+        sole = (gpos[:, toe, :2] + held, gpos[:, foot, :2] + held)
+        floor = ground_contact.foot_floor(ground, targets[:, :2], contact, 1.0 / dt, sole)
     targets[:, 2] = floor + gaussian_smooth(toe_height, HEIGHT_SMOOTHING_FRAMES)
     correction = targets - tip
     # Outside plants the correction is smoothed in time, so that releases blend out over a
@@ -246,8 +251,8 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
     from none at frame 0 to full over this (smoothstep), so that a bake continuing the
     animation before it starts from that animation's pose (CONTINUE_EASE_IN_S). settings:
     FootLockSettings (None: the defaults). ground: a core.ground.HeightField to stand on
-    instead of the plane z = floor_z (core.ground_contact: the body follows the ground
-    under it, each toe tip keeps its clip's height above its foot's floor, planted feet
+    instead of the plane z = floor_z (core.ground_contact: the body moves up from floor_z,
+    the floor it was posed on, to the ground under it, each toe tip keeps its clip's height above its foot's floor, planted feet
     tilt to the surface, the hips go down up to GROUND_HIPS_DROP_MAX_M)."""
     settings = settings or FootLockSettings()
     if ground is not None:
@@ -285,7 +290,8 @@ def lock_feet(db, baked, skeleton, matrix_world, release_halflife_s=defaults.FOO
         for k, chain in enumerate(chains):
             if chain is not None:
                 tip_xy = toe_tip(skeleton, chain, grot, gpos)[:, :2]
-                floors[:, k] = ground_contact.foot_floor(ground, tip_xy, contacts[:, k], baked.fps)
+                sole = (gpos[:, chain[3], :2], gpos[:, chain[2], :2])
+                floors[:, k] = ground_contact.foot_floor(ground, tip_xy, contacts[:, k], baked.fps, sole)
         hips = gpos[:, db.roles.get("hips", 0)]
         up = np.zeros((len(rotations), 3))
         up[:, 2] = ground_contact.hips_ground_offset(ground, hips[:, :2], floors, floor_z, baked.fps)

@@ -23,11 +23,25 @@ FOOT_TILT_SMOOTHING_FRAMES = 2.0  # Gaussian sigma of the tilt's ease in and out
 GROUND_HIPS_DROP_MAX_M = 0.15   # on a ground, the foot lock lowers the hips up to this (not the flat 0.06)
 
 
-def plant_floors(ground, tip_xy, contact):
+def under_foot(ground, tip_xy, sole_xy=()):
+    """(F,) the ground a foot stands on: under its toe tip (ground points tip_xy (F, 2)),
+    raised by how far the ground under the other points of its sole (each (F, 2): the
+    ball, the heel) rises above the surface's plane at the tip (which the planted foot
+    tilts to), so that a foot at a kerb's or a step's edge stands on the edge, not through
+    it, and one on a slope or a hill on the slope."""
+    tip = ground.heights_at(tip_xy)
+    normal = ground.normals_at(tip_xy)
+    gradient = -normal[:, :2] / np.maximum(normal[:, 2:3], 1e-6)
+    above = [ground.heights_at(xy) - tip - np.sum(gradient * (xy - tip_xy), axis=1) for xy in sole_xy]
+    return tip + np.maximum(np.max(above, axis=0), 0.0) if above else tip
+
+
+def plant_floors(ground, tip_xy, contact, sole_xy=()):
     """(F,) the floor of one foot: during each plant the ground at its contact point (the
-    toe tip's ground point tip_xy (F, 2) at the plant's first frame); between plants a
-    smoothstep from the last plant's floor to the next's. No plant: the ground under the tip."""
-    under = ground.heights_at(tip_xy)
+    highest under its toe tip, ground points tip_xy (F, 2), and sole_xy at the plant's
+    first frame; under_foot); between plants a smoothstep from the last plant's floor to
+    the next's. No plant: the ground under the foot."""
+    under = under_foot(ground, tip_xy, sole_xy)
     runs = ik.contact_runs(contact)
     if not len(runs):
         return under
@@ -44,13 +58,13 @@ def plant_floors(ground, tip_xy, contact):
     return floor
 
 
-def foot_floor(ground, tip_xy, contact, fps):
+def foot_floor(ground, tip_xy, contact, fps, sole_xy=()):
     """(F,) the floor a foot's toe tip keeps its clip's height above: plant_floors, raised
     where it swings over ground higher than that (the highest ground under the tip within
     +-SWING_CLEARANCE_S, eased), so that no toe goes below the surface; planted, the floor
-    of its plant."""
-    floor = plant_floors(ground, tip_xy, contact)
-    under = ground.heights_at(tip_xy)
+    of its plant. sole_xy: the sole's other ground points (under_foot)."""
+    floor = plant_floors(ground, tip_xy, contact, sole_xy)
+    under = under_foot(ground, tip_xy, sole_xy)
     radius = max(int(round(SWING_CLEARANCE_S * fps)), 1)
     high = maximum_filter1d(under, 2 * radius + 1, mode="nearest")
     # The Gaussian of the max-filtered ground stays above the ground (its support lies

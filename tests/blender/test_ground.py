@@ -137,8 +137,17 @@ def walker(addon, kind):
     if kind in _walkers:
         return _walkers[kind]
     db = harness.database(addon)
-    if kind == "capture":
+    if kind in ("capture", "scaled", "raised"):
         ob = bpy.data.objects["Character"]
+        if kind == "raised":           # standing on a platform 0.5 m up (its object's height)
+            ob = harness.make_character("Raised Character")
+            ob.location = (ob.location.x - 3.0, ob.location.y + 3.0, RAISED_M)
+            bpy.context.view_layer.update()
+        if kind == "scaled":           # matched at the capture's size, the ground scaled to it
+            ob = harness.make_character("Scaled Character")
+            ob.location = (3.0, -3.0, 0.0)
+            ob.scale = (1.25, 1.25, 1.25)
+            bpy.context.view_layer.update()
         legs = []
         for side in ("left", "right"):
             foot, toe = db.bone_names[db.roles[f"{side}_foot"]], db.bone_names[db.roles[f"{side}_toe"]]
@@ -243,13 +252,39 @@ def test_a_walk_across_the_ground_stands_on_it(addon, world, name, kind):
         # NOT met yet on the Rigify rig (measured 4.35 cm on the ramp, 4.29 on the hill, its
         # flat bake 3.35; the excess is at heel strikes and toe-offs, the plants' first and
         # last frames): there its 95th percentile is held within 1.5 cm of its flat bake's.
-        p95_limit = PLANTED_P95_M if kind == "capture" else max(PLANTED_P95_M, flat["contact_p95_m"] + 0.015)
+        p95_limit = PLANTED_P95_M if kind != "rigify" else max(PLANTED_P95_M, flat["contact_p95_m"] + 0.015)
         assert figures["contact_p95_m"] <= p95_limit, figures
         assert figures["penetration_m"] <= PENETRATION_MAX_M, figures
         assert figures["hips_accel_ratio"] <= HIPS_ACCEL_RATIO_MAX, figures
         assert result.figures["path_error_max_m"] < 0.5
     finally:
         bpy.data.objects.remove(ob)
+
+
+RAISED_M = 0.5
+
+
+def test_a_rig_standing_on_raised_ground_walks_on_it(addon, world):
+    """A rig whose object stands 0.5 m up, on a platform there, walks on the platform (the pose
+    is placed on the floor z = 0, the ground moves it up)."""
+    w = walker(addon, "raised")
+    ob = profile_mesh("Platform", [(-3.0, RAISED_M), (WALK_M + 3.0, RAISED_M)], w["frame"])
+    try:
+        bpy.context.scene.motion_matching.ground_object = ob
+        hips, joints, tips, planted, _ = bake_read(addon, w)
+        flat = walker(addon, "capture")["flat"]             # the same skeleton on the floor z = 0
+        figures = ground_figures(Surface(ob), hips, joints, tips, planted, flat)
+        print("raised", {k: round(v, 4) for k, v in figures.items()})
+        assert figures["contact_median_m"] <= PLANTED_MEDIAN_M and figures["contact_p95_m"] <= PLANTED_P95_M
+        assert figures["penetration_m"] <= PENETRATION_MAX_M
+        assert np.median(hips[:, 2]) == pytest.approx(np.median(flat[0][:, 2]) + RAISED_M, abs=0.03)
+    finally:
+        bpy.data.objects.remove(ob)
+
+
+@pytest.mark.parametrize("name", ["ramp_10deg", "kerb_0.15m"])
+def test_a_rig_at_another_scale_stands_on_the_ground(addon, world, name):
+    test_a_walk_across_the_ground_stands_on_it(addon, world, name, "scaled")
 
 
 def test_a_stroke_drawn_onto_the_ground_and_one_above_it_bake_the_same(addon, world):

@@ -142,3 +142,13 @@ def test_only_the_cells_near_the_path_are_sampled():
     dense = ground.dense_polyline(path, 0.05)
     assert np.max(np.linalg.norm(np.diff(dense, axis=0), axis=1)) <= 0.05 + 1e-9
     assert dense[0] == pytest.approx(path[0]) and dense[-1] == pytest.approx(path[-1])
+
+
+def test_a_foot_at_a_kerb_edge_stands_on_the_edge_and_one_on_a_slope_on_the_slope():
+    tip = np.array([[4.95, 1.0]])                 # the toe tip just before the kerb
+    heel_on_kerb = np.array([[5.1, 1.0]])         # walking back toward a kerb: the heel is over its top
+    assert ground_contact.under_foot(field_of(kerb()), tip, (heel_on_kerb,))[0] == pytest.approx(0.15)
+    assert ground_contact.under_foot(field_of(kerb()), heel_on_kerb, (tip,))[0] == pytest.approx(0.15)
+    slope = field_of(ramp(10.0))
+    uphill_heel = np.array([[5.2, 1.0]])          # on a plane the sole's points lie on the tip's plane
+    assert ground_contact.under_foot(slope, tip, (uphill_heel,))[0] == pytest.approx(slope.heights_at(tip)[0])
