@@ -11,10 +11,7 @@ import bpy
 from .. import preferences, properties
 from ..bridge import bake as bake_bridge
 from ..bridge import mocap, request as bake_request
-from ..core.errors import STOPS
-from .modal import ModalProgress, is_interactive
-
-STEP_BUDGET_S = 0.05       # work per timer event: the UI stays responsive and Esc is seen
+from .modal import ModalJob
 
 
 def store_results(owner, result, prefix="result_"):
@@ -25,14 +22,13 @@ def store_results(owner, result, prefix="result_"):
         setattr(owner, prefix + name, result.figures.get(key, ""))
 
 
-class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
+class MOTION_MATCHING_OT_bake(ModalJob, bpy.types.Operator):
     """Bake motion-matched locomotion along the path onto the target armature as a new action"""
     bl_idname = "motion_matching.bake"
     bl_label = "Bake Motion"
     bl_options = {'REGISTER', 'UNDO'}
-
-    _job = None
-    _steps = None
+    RUNNING_TEXT = "Baking motion... (Esc to cancel)"
+    CANCELLED_TEXT = "Bake cancelled; nothing was changed"
 
     @classmethod
     def poll(cls, context):
@@ -64,48 +60,6 @@ class MOTION_MATCHING_OT_bake(ModalProgress, bpy.types.Operator):
             self.report({'WARNING'}, f"Baked {summary}, but it did not reach the path's end: it stopped "
                                      f"{f['end_distance_m']:.2f} m from it")
         return {'FINISHED'}
-
-    def _fail(self, error):
-        self.report({'ERROR'}, str(error))
-        return {'CANCELLED'}
-
-    def execute(self, context):
-        try:
-            return self._finish(context, self._prepare(context))
-        except STOPS as e:
-            return self._fail(e)
-
-    def invoke(self, context, event):
-        if not is_interactive(context):
-            return self.execute(context)
-        try:
-            self._job = self._prepare(context)
-        except STOPS as e:
-            return self._fail(e)
-        self._steps = self._job.run()
-        return self.start_modal(context, "Baking motion... (Esc to cancel)", 0.001)
-
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            self._steps.close()       # a half-written action is removed (bridge.action_writer)
-            self.end_modal(context)
-            self.report({'WARNING'}, "Bake cancelled; nothing was changed")
-            return {'CANCELLED'}
-        if event.type != 'TIMER':
-            return {'PASS_THROUGH'}
-        running = False
-        try:
-            running = self.step_for(context, self._steps, STEP_BUDGET_S)
-            if running:
-                return {'RUNNING_MODAL'}
-            self.end_modal(context)
-            return self._finish(context, self._job)
-        except STOPS as e:
-            return self._fail(e)
-        finally:
-            if not running:               # any failure too: the timer and progress bar end
-                self._steps.close()       # (a half-written action is removed)
-                self.end_modal(context)
 
 
 classes = (MOTION_MATCHING_OT_bake,)

@@ -11,9 +11,8 @@ import bpy
 
 from .. import preferences
 from ..bridge import performers
-from ..core.errors import STOPS
-from .bake import STEP_BUDGET_S, store_results
-from .modal import ModalProgress, is_interactive
+from .bake import store_results
+from .modal import ModalJob
 
 
 def store_all_results(settings, job):
@@ -27,14 +26,12 @@ def store_all_results(settings, job):
     settings.results_index = 0
 
 
-class MOTION_MATCHING_OT_bake_all(ModalProgress, bpy.types.Operator):
+class MOTION_MATCHING_OT_bake_all(ModalJob, bpy.types.Operator):
     """Bake every path whose performer has a target onto its rig, each as a new action"""
     bl_idname = "motion_matching.bake_all"
     bl_label = "Bake All"
     bl_options = {'REGISTER', 'UNDO'}
-
-    _job = None
-    _steps = None
+    CANCELLED_TEXT = "Bake All cancelled; nothing was changed"
 
     @classmethod
     def poll(cls, context):
@@ -46,6 +43,9 @@ class MOTION_MATCHING_OT_bake_all(ModalProgress, bpy.types.Operator):
         if cache_warning:
             job.warnings.insert(0, f"Baking, but {cache_warning}")
         return job
+
+    def running_text(self, job):
+        return f"Baking {len(job.jobs)} characters... (Esc to cancel)"
 
     def _finish(self, context, job):
         job.finish()
@@ -60,48 +60,6 @@ class MOTION_MATCHING_OT_bake_all(ModalProgress, bpy.types.Operator):
         self.report({'INFO'}, f"Baked {len(job.results)} character(s) in {seconds:.1f} s, {arrived} reached "
                               f"their path's end: " + ", ".join(f"'{result.action.name}'" for _, _, result in job.results))
         return {'FINISHED'}
-
-    def _fail(self, error):
-        self.report({'ERROR'}, str(error))
-        return {'CANCELLED'}
-
-    def execute(self, context):
-        try:
-            return self._finish(context, self._prepare(context))
-        except STOPS as e:
-            return self._fail(e)
-
-    def invoke(self, context, event):
-        if not is_interactive(context):
-            return self.execute(context)
-        try:
-            self._job = self._prepare(context)
-        except STOPS as e:
-            return self._fail(e)
-        self._steps = self._job.run()
-        return self.start_modal(context, f"Baking {len(self._job.jobs)} characters... (Esc to cancel)", 0.001)
-
-    def modal(self, context, event):
-        if event.type == 'ESC':
-            self._steps.close()       # every rig baked so far is put back (bridge.performers)
-            self.end_modal(context)
-            self.report({'WARNING'}, "Bake All cancelled; nothing was changed")
-            return {'CANCELLED'}
-        if event.type != 'TIMER':
-            return {'PASS_THROUGH'}
-        running = False
-        try:
-            running = self.step_for(context, self._steps, STEP_BUDGET_S)
-            if running:
-                return {'RUNNING_MODAL'}
-            self.end_modal(context)
-            return self._finish(context, self._job)
-        except STOPS as e:
-            return self._fail(e)
-        finally:
-            if not running:
-                self._steps.close()
-                self.end_modal(context)
 
 
 classes = (MOTION_MATCHING_OT_bake_all,)

@@ -9,6 +9,8 @@ import time
 
 import bpy
 
+from ..core.errors import STOPS
+
 
 def is_interactive(context):
     return not bpy.app.background and context.window is not None
@@ -46,3 +48,65 @@ class ModalProgress:
             if time.perf_counter() >= until:
                 return True
         return False
+
+
+class ModalJob(ModalProgress):
+    """Mixin for operators that run one job (a bake, Bake All): prepared at once (every
+    check before anything changes), then run stepwise under a timer with a progress bar
+    and Esc when interactive, at once headless. The operator supplies _prepare(context) ->
+    job (job.run() yields the fraction done; closing it puts the scene back) and
+    _finish(context, job) -> {'FINISHED'}, and the texts RUNNING_TEXT (or running_text(job))
+    and CANCELLED_TEXT."""
+
+    STEP_BUDGET_S = 0.05       # work per timer event: the UI stays responsive and Esc is seen
+    RUNNING_TEXT = "Working... (Esc to cancel)"
+    CANCELLED_TEXT = "Cancelled; nothing was changed"
+
+    _job = None
+    _steps = None
+
+    def running_text(self, job):
+        """The status bar's text while `job` runs."""
+        return self.RUNNING_TEXT
+
+    def _fail(self, error):
+        self.report({'ERROR'}, str(error))
+        return {'CANCELLED'}
+
+    def execute(self, context):
+        try:
+            return self._finish(context, self._prepare(context))
+        except STOPS as e:
+            return self._fail(e)
+
+    def invoke(self, context, event):
+        if not is_interactive(context):
+            return self.execute(context)
+        try:
+            self._job = self._prepare(context)
+        except STOPS as e:
+            return self._fail(e)
+        self._steps = self._job.run()
+        return self.start_modal(context, self.running_text(self._job), 0.001)
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            self._steps.close()       # the job puts the scene back (a half-written action removed)
+            self.end_modal(context)
+            self.report({'WARNING'}, self.CANCELLED_TEXT)
+            return {'CANCELLED'}
+        if event.type != 'TIMER':
+            return {'PASS_THROUGH'}
+        running = False
+        try:
+            running = self.step_for(context, self._steps, self.STEP_BUDGET_S)
+            if running:
+                return {'RUNNING_MODAL'}
+            self.end_modal(context)
+            return self._finish(context, self._job)
+        except STOPS as e:
+            return self._fail(e)
+        finally:
+            if not running:               # any failure too: the timer and progress bar end
+                self._steps.close()
+                self.end_modal(context)

@@ -425,19 +425,18 @@ def test_a_scaled_rig_walks_the_path_without_sliding(addon, world, scale):
 
 
 @pytest.mark.parametrize("escape", [False, True])
-def test_the_modal_bake_steps_to_the_end_or_escapes_mid_write(addon, world, monkeypatch, escape):
+def test_the_modal_bake_steps_to_the_end_or_escapes_mid_write(addon, world, escape):
     """The operator's modal loop (timer events, one step of BakeJob.run each here): to the
     end it reports like execute(); Esc while the keys are being written leaves the scene
     as it was (no half action)."""
     from types import SimpleNamespace
     target, db = world
     harness.suite_path(addon, "straight_walk", target)
-    module = addon.operators.bake
-    monkeypatch.setattr(module, "STEP_BUDGET_S", 0.0)
-    op_class = module.MOTION_MATCHING_OT_bake
+    op_class = addon.operators.bake.MOTION_MATCHING_OT_bake
 
     class Operator:
         modal, _finish, _fail, step_for = op_class.modal, op_class._finish, op_class._fail, op_class.step_for
+        STEP_BUDGET_S, CANCELLED_TEXT = 0.0, op_class.CANCELLED_TEXT         # one step per event
 
         def __init__(self):
             self.reports, self.ended = [], False

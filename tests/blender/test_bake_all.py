@@ -149,18 +149,17 @@ def test_esc_puts_every_rig_back(addon, crowd):
 
 
 @pytest.mark.parametrize("escape", [False, True])
-def test_the_modal_bake_all_steps_to_the_end_or_escapes(addon, crowd, monkeypatch, escape):
+def test_the_modal_bake_all_steps_to_the_end_or_escapes(addon, crowd, escape):
     """The operator's modal loop (timer events, one step each): one progress bar from 0 to
     100 over every character, reported like execute(); Esc once the first character is
     keyed and the second under way puts every rig back (nothing changed)."""
     from types import SimpleNamespace
     _, rigs, _, _, _ = crowd
-    module = importlib.import_module(addon.__name__ + ".operators.bake_all")
-    monkeypatch.setattr(module, "STEP_BUDGET_S", 0.0)
-    op_class = module.MOTION_MATCHING_OT_bake_all
+    op_class = importlib.import_module(addon.__name__ + ".operators.bake_all").MOTION_MATCHING_OT_bake_all
 
     class Operator:
         modal, _finish, _fail, step_for = op_class.modal, op_class._finish, op_class._fail, op_class.step_for
+        STEP_BUDGET_S, CANCELLED_TEXT = 0.0, op_class.CANCELLED_TEXT         # one step per event
 
         def __init__(self):
             self.reports, self.ended = [], False
