@@ -9,7 +9,7 @@ As in panels/main.py every draw() only reads, through helpers that never raise
 import bpy
 
 from ..bridge.request import BakeResult
-from .main import _MotionPanel, property_layout, stored_figures
+from .main import _MotionPanel, draw_figure_rows, property_layout, stored_figures
 
 PATH_TYPES = {'GREASEPENCIL', 'CURVE'}
 
@@ -103,11 +103,7 @@ class MOTION_MATCHING_PT_results_characters(_MotionPanel, bpy.types.Panel):
         else:
             layout.template_list("MOTION_MATCHING_UL_characters", "", settings, "results", settings,
                                  "results_index", rows=3)
-        col = layout.column(align=True)
-        for label, value in character_rows(scene):
-            split = col.split(factor=0.4)
-            split.label(text=label)
-            split.label(text=value)
+        draw_figure_rows(layout, character_rows(scene))
 
 
 classes = (MOTION_MATCHING_PT_path_performer, MOTION_MATCHING_PT_results_characters)

@@ -444,6 +444,15 @@ class MOTION_MATCHING_PT_bake_bones(_MotionPanel, bpy.types.Panel):
         sub.prop(bone_map, "reference_frame")
 
 
+def draw_figure_rows(layout, rows):
+    """The Results figures [(label, value text)] as two columns."""
+    col = layout.column(align=True)
+    for label, value in rows:
+        split = col.split(factor=0.4)
+        split.label(text=label)
+        split.label(text=value)
+
+
 class MOTION_MATCHING_PT_results(_SubPanel, bpy.types.Panel):
     bl_label = "Results"
     bl_order = 4
@@ -454,11 +463,7 @@ class MOTION_MATCHING_PT_results(_SubPanel, bpy.types.Panel):
         if not rows:
             layout.label(text="No bake yet")
             return
-        col = layout.column(align=True)
-        for label, value in rows:
-            split = col.split(factor=0.4)
-            split.label(text=label)
-            split.label(text=value)
+        draw_figure_rows(layout, rows)
 
 
 classes = (
