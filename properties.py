@@ -106,8 +106,10 @@ class MOTION_MATCHING_Performer(bpy.types.PropertyGroup):
     target_name: StringProperty(name="Target Name", default="", options={'HIDDEN'},
                                 description="The target's name when it was picked (to name a deleted rig)")
     seed: IntProperty(name="Seed", default=0, min=0,
-                      description="This character's variation seed, saved with the path and listed in the "
-                      "Results (the bake does not vary with it yet)", update=_bake_input_changed)
+                      description="This character's variation seed: 0 bakes as the scene's single bake; any "
+                      "other value makes it prefer its own clips and phases and walk up to 5% faster or slower, "
+                      "so that a crowd does not march (saved with the path, listed in the Results)",
+                      update=_bake_input_changed)
     speed_mode: EnumProperty(
         name="Speed", default='SCENE',
         items=(PERFORMER_SCENE,

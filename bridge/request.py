@@ -13,7 +13,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..core import defaults
+from ..core import defaults, variation
 from ..core.marks import GAITS, Mark
 from ..core.matching import MatchSettings
 from . import retarget
@@ -49,6 +49,9 @@ class BakeRequest:
     marks: the path object's marks (core.marks.Mark records, in the panel's order).
     ground_object, ground_collection: the mesh object and the collection of meshes the
         character walks on (bridge.ground; both None: the flat floor z = 0).
+    seed: the performer's variation seed (core.variation; 0: none, the scene's single bake).
+        from_scene reads it once into match.variation_seed (the search bias) and scales
+        speed_m_s and drawn_speed_scale by its speed factor (within +-5%).
     write_action: False simulates, poses and measures without keying (benchmarks).
     record: keep every query and future trajectory the matcher built (benchmarks).
     """
@@ -73,6 +76,7 @@ class BakeRequest:
     marks: tuple = ()
     ground_object: object = None
     ground_collection: object = None
+    seed: int = 0
     write_action: bool = True
     record: bool = False
     target_world: Optional[np.ndarray] = field(default=None, compare=False)
@@ -466,6 +470,7 @@ def from_scene(scene, cache_dir=None, **changes):
         use_foot_locking=s.use_foot_locking, cache_dir=cache_dir, bone_map=bone_map(s),
         ground_object=s.ground_object, ground_collection=s.ground_collection)
     fields.update(changes)
+    fields.update(varied(fields))
     fields.setdefault("pace_untimed", fields["facing"] == 'PACE' and fields["speed_mode"] == 'DRAWN')
     fields.setdefault("marks", marks_of(fields["path_object"], fields["frame_start"], fields["scene_fps"],
                                         fields["scene"], sample=True))
@@ -478,13 +483,24 @@ def from_scene(scene, cache_dir=None, **changes):
     return BakeRequest(**fields)
 
 
+def varied(fields):
+    """The fields a non-zero seed changes (none for seed 0): the seed into the matcher's
+    settings, the speed and drawn speed scale times its factor (core.variation)."""
+    seed = fields.get("seed", 0)
+    if not seed:
+        return {}
+    factor = variation.speed_factor(seed)
+    return dict(match=replace(fields["match"], variation_seed=seed), speed_m_s=fields["speed_m_s"] * factor,
+                drawn_speed_scale=fields["drawn_speed_scale"] * factor)
+
+
 def performer_changes(path_object):
     """The BakeRequest fields a path's performer (path_object.motion_matching_performer,
-    properties.MOTION_MATCHING_Performer) sets over the scene's: its target and the path,
-    then its speed settings (mode, speed, drawn speed scale) unless its Speed is 'SCENE',
+    properties.MOTION_MATCHING_Performer) sets over the scene's: its target, the path and
+    its seed, then its speed settings (mode, speed, drawn speed scale) unless its Speed is 'SCENE',
     and its facing unless its Facing is 'SCENE'."""
     performer = path_object.motion_matching_performer
-    changes = dict(target=performer.target, path_object=path_object)
+    changes = dict(target=performer.target, path_object=path_object, seed=performer.seed)
     if performer.speed_mode != 'SCENE':
         changes.update(speed_mode=performer.speed_mode, speed_m_s=performer.speed,
                        drawn_speed_scale=performer.drawn_speed_scale)

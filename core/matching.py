@@ -17,6 +17,7 @@ from . import defaults
 from . import features as feat
 from . import gait
 from . import stride_warp
+from . import variation
 from .errors import MotionMatchingError
 from .path import nearest_forward
 from .spring import decay_spring_damper_exact
@@ -106,6 +107,10 @@ class MatchSettings:
     # the drawn speed and which cannot stop at the end; a library that stops (the bundled
     # ACCAD clips) keeps its drawn speeds itself and plays as captured. 'ON', 'OFF'.
     stride_warp: str = 'AUTO'
+    # variation_seed: the performer's seed (core.variation): a small seeded cost per clip and
+    # phase added to the dense row costs, so that characters on similar paths prefer
+    # different frames. 0: none (a single bake).
+    variation_seed: int = 0
 
 
 @dataclass
@@ -280,11 +285,13 @@ class Matcher:
         """A frame costs what the frames it leads to before the next search cost: a stand
         that a run starts from is a run's frame for a walking path. Prepared once per gait
         for the index (core.search.RowCost: the search bounds whole boxes of frames by their
-        least cost); the repetition cost is a sparse addition per search, on the rows
-        played lately."""
+        least cost); the performer's variation bias (core.variation) joins them there; the
+        repetition cost is a sparse addition per search, on the rows played lately."""
         db, settings = self.db, self.settings
+        bias = variation.row_bias(settings.variation_seed, db.clip_index, db.clip_starts, db.fps)
+        self.variation = 0.0 if bias is None else bias      # seed 0: the costs as they were, bit for bit
         self.gait_costs = {g: self.index.row_cost(settings.gait_cost * gait.mismatch_ahead(
-            g, db.gait, db.clip_index, self.search_frames)) for g in (gait.STAND, gait.WALK, gait.RUN)}
+            g, db.gait, db.clip_index, self.search_frames) + self.variation) for g in (gait.STAND, gait.WALK, gait.RUN)}
         self.untagged = {tag: settings.tag_cost * ~gait.rows_with_tag(db.clip_tags, db.clip_index, tag)
                          for _, _, tag in settings.tag_segments}
         self.tagged_costs = {}                  # (gait, tag) -> RowCost, made when first asked for
@@ -298,7 +305,7 @@ class Matcher:
             return self.gait_costs[g]
         if (g, tag) not in self.tagged_costs:
             self.tagged_costs[g, tag] = self.index.row_cost(settings.gait_cost * gait.mismatch_ahead(
-                g, self.db.gait, self.db.clip_index, self.search_frames) + self.untagged[tag])
+                g, self.db.gait, self.db.clip_index, self.search_frames) + self.untagged[tag] + self.variation)
         return self.tagged_costs[g, tag]
 
     def _recent_rows(self, frame):

@@ -118,14 +118,18 @@ def test_the_performer_request_falls_back_to_the_scene(addon, crowd):
     scene, request = bpy.context.scene, addon.bridge.request
     ob = paths["Path C"]
     performer = ob.motion_matching_performer
-    base = request.for_performer(scene, ob)
+    base = request.for_performer(scene, ob, seed=0)     # the seed's speed factor aside (test_crowd_variation)
     assert (base.target, base.path_object) == (rigs["Path C"], ob)
+    seeded = request.for_performer(scene, ob)
+    factor = addon.core.variation.speed_factor(performer.seed)
+    assert (seeded.seed, seeded.match.variation_seed) == (performer.seed, performer.seed) == (33, 33)
+    assert seeded.speed_m_s == pytest.approx(base.speed_m_s * factor) and abs(factor - 1.0) <= 0.05
     settings = scene.motion_matching
     assert (base.speed_mode, base.speed_m_s, base.facing) == (settings.speed_mode, settings.speed,
                                                               settings.direction_mode)
     performer.speed_mode, performer.speed, performer.facing = 'CONSTANT', 1.25, 'PACE'
     try:
-        own = request.for_performer(scene, ob)
+        own = request.for_performer(scene, ob, seed=0)
         assert (own.speed_mode, own.speed_m_s, own.facing, own.pace_untimed) == ('CONSTANT', 1.25, 'PACE', False)
         assert own == base.but(speed_mode='CONSTANT', speed_m_s=1.25, drawn_speed_scale=performer.drawn_speed_scale,
                                facing='PACE', pace_untimed=False)
