@@ -113,7 +113,9 @@ def test_each_varied_character_meets_the_suite_limits(crowd):
               f"end {f['end_distance_m']:.2f} m, speed ratio {f['speed_ratio']:.3f}, max joint accel "
               f"{f['max_joint_acceleration_m_s2']:.0f} m/s2 (seed 0: {b['path_error_mean_m']:.3f}, "
               f"{b['speed_ratio']:.3f}, {b['max_joint_acceleration_m_s2']:.0f}), "
-              f"{len(result.simulation.rows)} frames, {len(result.simulation.transitions)} jumps")
+              f"{len(result.simulation.rows)} frames, {len(result.simulation.transitions)} jumps, simulate "
+              f"{1e3 * result.timings_s['simulate'] / len(result.simulation.rows):.2f} ms/frame (seed 0: "
+              f"{1e3 * base.timings_s['simulate'] / len(base.simulation.rows):.2f})")
         assert goals.misses(SUITE_PATH, f) == [], (k + 1, goals.misses(SUITE_PATH, f))
         assert f["max_joint_acceleration_m_s2"] <= goals.MAX_JOINT_ACCELERATION_M_S2
 
