@@ -42,11 +42,13 @@ system-libs:
 	  $$SUDO apt-get update -q && $$SUDO apt-get install -y -q $(SYSTEM_LIBS); \
 	  $(PY) -c "import bpy"; }
 
-# Two workers (pytest-xdist), each test file on one of them (--dist loadfile: a file's
-# module fixtures, such as its built database, are made once, on its worker).
+# Two workers (pytest-xdist). --dist loadgroup: each test file is one group, run on one worker
+# (its module fixtures, such as its built database, made once there), except the heavy files
+# that tests/conftest.py (GROUPS) cuts into a few groups; groups go out heaviest first
+# (--no-loadscope-reorder keeps conftest's order), so both workers stay busy to the end.
 TEST_WORKERS ?= 2
 test: venv
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder tests
 
 # The numpy core alone (no Blender): tens of seconds.
 test-core: venv

@@ -111,6 +111,58 @@ def pytest_unconfigure(config):
         os._exit(_EXIT_STATUS["status"])
 
 
+# `make test` runs on pytest-xdist workers with --dist loadgroup --no-loadscope-reorder. Each
+# test file is one group (all its tests on one worker, its module fixtures made once, as with
+# --dist loadfile), except the heavy files in GROUPS, cut before the tests named there into
+# groups of consecutive tests (each group makes the file's module fixtures on its worker: a
+# few seconds, against tens of seconds of bakes; tests that share a module's cached bakes stay
+# in one group). Groups are handed out heaviest first, by the seconds below (single-process
+# durations, rounded; a file not listed counts as 1 s), so that the two workers finish
+# together; the figures only order the groups, nothing depends on them being exact.
+GROUPS = {   # file: [(first test of the group, seconds)]; None: the file's first test
+    "blender/test_directing.py": [(None, 40), ("test_a_facing_target_is_kept_within_20_degrees_while_strafing_past_it", 35),
+                                  ("test_a_bake_continues_a_walk_baked_onto_a_rigify_rig", 30),
+                                  ("test_a_target_moved_by_a_parent_or_constraint_is_faced_where_it_is_at_each_frame", 30)],
+    "blender/test_bake.py": [(None, 28), ("test_pace_is_no_worse_than_tangent_and_better_at_corners", 13),
+                             ("test_every_corner_walk_finishes_with_both_facing_models", 30),
+                             ("test_a_long_path_is_not_cut_by_a_fixed_cap", 14)],
+    "blender/test_bake_onto_rigs.py": [(None, 30), ("test_a_reference_frame_aligns_a_rig_whose_rest_pose_leans", 40)],
+    "blender/test_drawn_paths.py": [(None, 11), ("test_gait_and_facing_marks_still_arrive", 33),
+                                    ("test_running_curves_and_a_walk_into_a_run_do_not_pop", 8)],
+}
+WEIGHTS = {"blender/test_real_characters.py": 60, "blender/test_shot_review.py": 40, "blender/test_demo.py": 30,
+           "blender/test_capture_libraries.py": 25, "blender/test_bake_all.py": 20, "blender/test_pace_network.py": 20,
+           "blender/test_bad_inputs.py": 14, "blender/test_search_real.py": 12, "blender/test_live.py": 12,
+           "blender/test_ground.py": 10, "core/test_search.py": 10, "blender/test_live_file.py": 8,
+           "blender/test_ui.py": 8, "blender/test_database_fbx.py": 8, "blender/test_database.py": 7,
+           "blender/test_operators_context.py": 6, "blender/test_installed_package.py": 6}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Under --dist loadgroup (xdist's workers): each test's xdist_group, and the order,
+    heaviest group first (GROUPS, WEIGHTS)."""
+    if not getattr(config.option, "loadgroup", False):
+        return
+    group_of, weight = {}, {}
+    for item in items:
+        path = item.nodeid.split("::", 1)[0]
+        cuts = GROUPS.get(path)
+        if cuts is None:
+            name, seconds = path, WEIGHTS.get(path, 1.0)
+        else:
+            test = getattr(item, "originalname", item.name)
+            starts = [first for first, _ in cuts]
+            if test in starts:
+                group_of[path] = starts.index(test)
+            index = group_of.setdefault(path, 0)
+            name, seconds = f"{path}#{index}", cuts[index][1]
+        item.add_marker(pytest.mark.xdist_group(name))
+        weight[id(item)] = (-seconds, name)
+    order = {id(item): n for n, item in enumerate(items)}
+    items.sort(key=lambda item: (weight[id(item)], order[id(item)]))
+
+
 def pytest_report_header(config):
     return f"BLENDER_USER_RESOURCES={_USER_RESOURCES}; python {sys.version.split()[0]}"
 

@@ -20,6 +20,7 @@ def world(addon):
     """Scene with the ACCAD database built, Rigify enabled (it ships with Blender)."""
     db = harness.sample_scene(addon, FPS)
     bpy.ops.preferences.addon_enable(module='rigify')
+    _bakes.clear()              # bakes onto rigs of an earlier scene are gone with it
     return db
 
 
