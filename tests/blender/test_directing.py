@@ -657,13 +657,15 @@ def carried(scene, carrier, how):
 
 
 def world_xy_at_frames(scene, ob, frames):
-    """(K, 2) where `ob` is at each scene frame, by frame_set (the current frame restored)."""
+    """(K, 2) where `ob` is at each scene frame, by frame_set (the current frame restored;
+    the database's clips out of the evaluation meanwhile: harness.clips_out_of_view)."""
     current = scene.frame_current
     try:
         out = []
-        for f in frames:
-            scene.frame_set(int(f))
-            out.append(tuple(ob.matrix_world.translation[:2]))
+        with harness.clips_out_of_view(ob):
+            for f in frames:
+                scene.frame_set(int(f))
+                out.append(tuple(ob.matrix_world.translation[:2]))
         return np.array(out)
     finally:
         scene.frame_set(current)
