@@ -21,8 +21,8 @@ the same seeds reproduces the crowd exactly.
 import numpy as np
 
 # --- tunables ---------------------------------------------------------------------------
-CLIP_COST = 0.8             # most a seeded per-clip preference adds (normalised feature units)
-PHASE_COST = 0.8            # most the seeded per-phase preference adds (same units)
+CLIP_COST = 1.0             # most a seeded per-clip preference adds (normalised feature units)
+PHASE_COST = 1.0            # most the seeded per-phase preference adds (same units)
 PHASE_PERIOD_S = 1.1        # period of the phase preference (seconds; about a gait cycle)
 SPEED_JITTER = 0.05         # the speed factor lies within 1 +- this (relative)
 
