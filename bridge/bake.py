@@ -19,6 +19,7 @@ import numpy as np
 import mathutils
 
 from ..core import matching, metrics, sampling
+from ..core import ground_steps
 from ..core import marks as core_marks
 from ..core.errors import MotionMatchingError
 from ..core.gait import database_speed_range, gait_speeds, gait_tags
@@ -145,9 +146,37 @@ class BakeJob:
         if self.ground is not None and not request.use_foot_locking:
             self.warnings.append("The character walks on the ground only with Foot Locking on: baked on the flat "
                                  "floor (turn Foot Locking on)")
+        self.step = None        # a step too high to walk that the bake stops before (core.ground_steps.Step)
+        self.path_end_xy = self.path.points[-1]
+        if self.ground is not None and request.use_foot_locking:
+            self.stop_before_step(ground.step_in_the_way(self.ground, self.path))
         self.simulation = None
         self.result = None
         self.timings_s["prepare"] = time.perf_counter() - started - self.timings_s.get("ground", 0.0)
+
+    def stop_before_step(self, step):
+        """Bake only the path before `step` (a core.ground_steps.Step too high to walk; None:
+        the whole path), with the marks before it, and warn naming where the step is;
+        GroundError when too little path is left before it."""
+        if step is None:
+            return
+        request = self.request
+        stop_m = ground_steps.stop_distance_m(step)
+        path = ground_steps.stopped_before(self.path, stop_m)
+        where = f"The path crosses {step.describe()}: too high to walk (over " \
+                f"{ground_steps.MAX_STEP_HEIGHT_M:.2f} m)"
+        if path is None:
+            raise ground.GroundError(f"{where}, and it leaves less than {ground_steps.MIN_LENGTH_M} m of path before it: "
+                                     f"nothing to bake. "
+                                     f"Draw the path around it, or give the ground a ramp or stairs there")
+        self.step = step
+        self.path = path
+        self.request = replace(request, marks=ground_steps.marks_before(request.marks, path.length))
+        self.match_path = path_in_capture_space(path, self.start[0], self.target.scale)
+        if request.match.max_duration_s <= 0:
+            self.max_duration_s = matching.automatic_max_duration_s(self.match_path, self.db, request.match)
+        self.warnings.append(f"{where}; baked as far as it goes, to {path.length:.1f} m along the path "
+                             f"({ground_steps.STOP_BEFORE_STEP_M:.1f} m before it)")
 
     def steps(self):
         """Run the simulation; yields the fraction of the path done (for progress bars).
@@ -284,9 +313,14 @@ class BakeJob:
         """core.metrics.keyed_figures of the bake as keyed (keyed_motion: world metres, the
         scene's frame rate, the drawn path; path errors after skip_s), measured on the
         target's own bones (its hips, its toe tips)."""
-        return metrics.keyed_figures(self.path, self.simulation, keyed, self.target.hips_index(),
-                                     self.target.toe_tips(keyed), self.target.scale, skip_s,
-                                     facing_fell_back=getattr(self, "facing_fell_back", ""))
+        figures = metrics.keyed_figures(self.path, self.simulation, keyed, self.target.hips_index(),
+                                        self.target.toe_tips(keyed), self.target.scale, skip_s,
+                                        facing_fell_back=getattr(self, "facing_fell_back", ""))
+        if getattr(self, "step", None) is not None:      # stopped before a step: the drawn end not reached
+            hips_xy = keyed.world_positions[-1, self.target.hips_index(), :2]
+            figures.update(arrived=False, end_reason='step_too_high',
+                           end_distance_m=float(np.linalg.norm(hips_xy - self.path_end_xy)))
+        return figures
 
 
 def _lap(clock):

@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from ..core import ground as core_ground
+from ..core import ground_steps
 from ..core.ground import GroundError
 
 RAY_START_ABOVE_M = 1.0        # rays start this far above the ground's highest vertex
@@ -134,6 +135,15 @@ def for_bake(request, path, start_xy, warnings, timings_s=None):
     if timings_s is not None:
         timings_s["ground"] = time.perf_counter() - started
     return field
+
+
+def step_in_the_way(field, path):
+    """The first core.ground_steps.Step too high to walk under `path` (a core Path, world
+    metres) on the HeightField `field`, or None: the height profile under the path's points
+    at its sample spacing, the stretches with no face under them left out (walked flat,
+    warned about by for_bake)."""
+    return ground_steps.first_step(path.arclength, field.heights_at(path.points), path.points,
+                                   blocked=field.missing_at(path.points))
 
 
 def append_ground(filepath, name):

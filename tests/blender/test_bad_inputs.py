@@ -404,6 +404,29 @@ def setup_linked_ground(t):
     t.settings.ground_object = ob
 
 
+def setup_wall_across_the_path(t):
+    """A 5 m walk (in the character's frame) over a 40 m plane with a wall 0.45 m high and
+    0.5 m deep across it at 3 m: too high to walk."""
+    position, heading = harness.character_start(t.addon, t.target)
+    bpy.ops.mesh.primitive_plane_add(size=40.0, location=(*position, 0.0))
+    plane = bpy.context.active_object
+    corners = [(x, y) for x in (3.0, 3.5) for y in (-2.0, 2.0)]
+    world = path_suite.place(np.array(corners), position, heading)
+    verts = [(*xy, z) for z in (0.0, 0.45) for xy in world]
+    mesh = bpy.data.meshes.new("Wall")
+    mesh.from_pydata([tuple(map(float, v)) for v in verts], [],
+                     [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)])
+    wall = bpy.data.objects.new("Wall", mesh)
+    street = bpy.data.collections.new("Street")
+    t.scene.collection.children.link(street)
+    street.objects.link(wall)
+    for coll in list(plane.users_collection):
+        coll.objects.unlink(plane)
+    street.objects.link(plane)
+    t.settings.ground_collection = street
+    t.path([[0, 0], [5, 0]], "Wall Walk")
+
+
 def setup_plain_armature(t):
     bpy.ops.object.armature_add()
     t.settings.target = bpy.context.active_object
@@ -623,6 +646,9 @@ ROWS = [
         ("ground 'body' is the character's own mesh", "deformed by 'character'")),
     Row("bake_ground_linked_from_a_library", 'baking', setup_linked_ground, bake, ("to bake", "path error"),
         level='INFO', unchanged=False),
+    Row("bake_ground_step_too_high_on_the_path", 'baking', setup_wall_across_the_path, bake,
+        ("the path crosses a step of 0.45 m at 3.0 m along it (x ", "too high to walk", "baked as far as it goes",
+         "to 2.5 m along the path", "did not reach the path's end"), level='WARNING', unchanged=False),
     Row("bake_target_not_a_humanoid", 'baking', setup_plain_armature, bake, ("does not look like a humanoid armature",)),
     Row("bake_no_database", 'baking', set_setting(database_key=""), bake, ("motion database is empty",)),
     Row("bake_character_6m_from_path", 'baking', lambda t: t.path([[0, 6], [4, 6]], "Far"), bake,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from core import ground, ground_contact, quat
+from core import ground, ground_contact, ground_steps, quat
 
 
 def field_of(height, spec=None, fallback_z=0.0, hole=None):
@@ -152,3 +152,58 @@ def test_a_foot_at_a_kerb_edge_stands_on_the_edge_and_one_on_a_slope_on_the_slop
     slope = field_of(ramp(10.0))
     uphill_heel = np.array([[5.2, 1.0]])          # on a plane the sole's points lie on the tip's plane
     assert ground_contact.under_foot(slope, tip, (uphill_heel,))[0] == pytest.approx(slope.heights_at(tip)[0])
+
+
+# --- steps too high to walk (core/ground_steps.py) ---------------------------------------
+
+def profile(height, length_m=10.0, spacing_m=0.05):
+    """(arc length (N,), heights (N,), points (N, 2)) of a straight path along +x at y = 1."""
+    s = np.linspace(0.0, length_m, int(round(length_m / spacing_m)) + 1)
+    points = np.stack([s, np.full_like(s, 1.0)], axis=1)
+    return s, height(points), points
+
+
+def test_a_wall_across_the_path_is_a_step_too_high_named_where_it_is():
+    s, h, p = profile(lambda xy: np.where(xy[:, 0] > 6.2, 0.45, 0.0))
+    step = ground_steps.first_step(s, h, p)
+    assert step.distance_m == pytest.approx(6.2, abs=0.05) and step.height_m == pytest.approx(0.45)
+    assert step.xy == pytest.approx((6.2, 1.0), abs=0.05)
+    assert step.describe() == "a step of 0.45 m at 6.2 m along it (x 6.2, y 1.0)"
+    # through the grid's bilinear lookup (the riser spread over a 5 cm cell) it is the same step
+    f = field_of(lambda xy: np.where(xy[:, 0] > 6.2, 0.45, 0.0))
+    step = ground_steps.first_step(s, f.heights_at(p), p)
+    assert step.distance_m == pytest.approx(6.2, abs=0.06) and step.height_m == pytest.approx(0.45)
+    # a drop (a ledge walked off) is one too
+    drop = ground_steps.first_step(s, 0.45 - h, p)
+    assert drop.height_m == pytest.approx(-0.45) and drop.describe().startswith("a drop of 0.45 m at 6.2 m")
+
+
+def test_walkable_grounds_have_no_step_too_high():
+    stairs = lambda xy: 0.17 * np.clip(np.floor((xy[:, 0] - 2.0) / 0.28) + 1, 0, 8)     # 8 x 0.17 x 0.28 m
+    for height in (stairs, lambda xy: np.where(xy[:, 0] > 3.0, 0.20, 0.0), ramp(15.0), ramp(35.0)):
+        s, h, p = profile(height)
+        f = field_of(height)
+        assert ground_steps.first_step(s, h, p) is None
+        assert ground_steps.first_step(s, f.heights_at(p), p) is None
+    # one step only a little over the limit is too high; where no face is under, it is not judged
+    s, h, p = profile(lambda xy: np.where(xy[:, 0] > 3.0, 0.22, 0.0))
+    assert ground_steps.first_step(s, h, p).height_m == pytest.approx(0.22)
+    assert ground_steps.first_step(s, h, p, blocked=(s > 2.9) & (s < 3.1)) is None
+
+
+def test_the_path_before_a_step_ends_in_a_stop_and_keeps_what_came_before():
+    from core.path import MIN_LENGTH_M, path_from_points, with_arrival
+    path = with_arrival(path_from_points(np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]]), speed_mode='CONSTANT',
+                                         constant_speed=1.3))
+    step = ground_steps.first_step(*profile(lambda xy: np.where(xy[:, 0] > 6.2, 0.45, 0.0)))
+    stop_m = ground_steps.stop_distance_m(step)
+    before = ground_steps.stopped_before(path, stop_m)
+    assert before.length == pytest.approx(6.2 - ground_steps.STOP_BEFORE_STEP_M, abs=0.06)
+    assert before.length <= stop_m + 1e-9
+    assert np.array_equal(before.points, path.points[:len(before.points)])
+    assert before.speed[:40] == pytest.approx(path.speed[:40])            # the walk up to it unchanged
+    assert before.speed[-1] < 0.2 and np.all(np.diff(before.speed[-10:]) < 0)   # tapered to rest
+    assert ground_steps.stopped_before(path, MIN_LENGTH_M - 0.1) is None
+    from core.marks import Mark
+    kept = ground_steps.marks_before((Mark(1, 2.0), Mark(2, 8.0)), before.length)
+    assert [m.number for m in kept] == [1]
