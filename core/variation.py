@@ -7,9 +7,10 @@ variation) gives it
 - a search bias: a small non-negative cost per database row, added once per bake to the
   matcher's dense row costs (core.search.RowCost, so no per-frame work): a seeded cost per
   clip (this character prefers some takes over others) plus a seeded cosine over each clip's
-  frames with about a gait cycle's period (it prefers some phases of a take). Both are a
-  fraction of the transition margin's scale: a preference among near-equal matches, never a
-  reason to play a worse one;
+  frames with about a gait cycle's period (it prefers some phases of a take). Both are
+  small against the gait cost (core.defaults.GAIT_COST, 8) and a good match's own cost: a
+  preference among near-equal matches, which still meets the suite's path, speed and pop
+  limits (tests/blender/test_crowd_variation.py);
 - a speed jitter: a seeded constant factor on the drawn (or constant) speed, within
   +-SPEED_JITTER (the drawn speeds are still clamped to what the database covers).
 
