@@ -318,6 +318,39 @@ class clips_out_of_view:
             self.coll.hide_viewport = self.hidden
 
 
+def action_keys(action):
+    """{(data path, index): (K, 2) keys (frame, value)} of a layered action's first strip."""
+    out = {}
+    for bag in action.layers[0].strips[0].channelbags:
+        for fc in bag.fcurves:
+            co = np.empty(2 * len(fc.keyframe_points), np.float32)
+            fc.keyframe_points.foreach_get("co", co)
+            out[fc.data_path, fc.array_index] = co.reshape(-1, 2)
+    return out
+
+
+class ModalStandIn:
+    """A stand-in for a ModalJob operator (operators.modal) to drive its modal() by hand,
+    one job step per event: modal_stand_in(op_class)() records its reports and whether
+    end_modal ran."""
+
+    def __init__(self):
+        self.reports, self.ended = [], False
+
+    def report(self, level, message):
+        self.reports.append((next(iter(level)), message))
+
+    def end_modal(self, context):
+        self.ended = True
+
+
+def modal_stand_in(op_class):
+    """A ModalStandIn class with op_class's modal loop and texts, one step per timer event."""
+    names = ("modal", "_finish", "_fail", "step_for", "running_text", "CANCELLED_TEXT")
+    attributes = {name: getattr(op_class, name) for name in names}
+    return type(op_class.__name__ + "StandIn", (ModalStandIn,), dict(attributes, STEP_BUDGET_S=0.0))
+
+
 def baked_and_read(addon, target, bone_names, restore=None):
     """(world heads (T, B, 3) of bone_names read back at the scene rate, the BakeResult) of
     a bake of the scene's settings through the operator onto `target`; afterwards the

@@ -434,18 +434,7 @@ def test_the_modal_bake_steps_to_the_end_or_escapes_mid_write(addon, world, esca
     harness.suite_path(addon, "straight_walk", target)
     op_class = addon.operators.bake.MOTION_MATCHING_OT_bake
 
-    class Operator:
-        modal, _finish, _fail, step_for = op_class.modal, op_class._finish, op_class._fail, op_class.step_for
-        STEP_BUDGET_S, CANCELLED_TEXT = 0.0, op_class.CANCELLED_TEXT         # one step per event
-
-        def __init__(self):
-            self.reports, self.ended = [], False
-
-        def report(self, level, message):
-            self.reports.append((next(iter(level)), message))
-
-        def end_modal(self, context):
-            self.ended = True
+    Operator = harness.modal_stand_in(op_class)
 
     progress = []
     context = SimpleNamespace(scene=bpy.context.scene,

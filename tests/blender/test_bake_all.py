@@ -64,17 +64,6 @@ def path_as_baked(addon, ob, db):
     return addon.bridge.bake.path_as_baked(ob, request, db)
 
 
-def keys(action):
-    """{(data path, index): (K, 2) keys} of an action."""
-    out = {}
-    for bag in action.layers[0].strips[0].channelbags:
-        for fc in bag.fcurves:
-            co = np.empty(2 * len(fc.keyframe_points), np.float32)
-            fc.keyframe_points.foreach_get("co", co)
-            out[fc.data_path, fc.array_index] = co.reshape(-1, 2)
-    return out
-
-
 def test_each_performer_walks_its_own_path_onto_its_own_rig(addon, crowd):
     db, rigs, paths, _, baked = crowd
     assert rigs["Path B"].data == rigs["Path A"].data                 # the linked duplicate shares the rig
@@ -108,7 +97,7 @@ def test_a_second_bake_all_from_the_same_start_gives_the_same_keys(crowd):
     _, _, _, first, second = crowd
     for name in CAST:
         assert first[name] != second[name]
-        a, b = keys(first[name]), keys(second[name])
+        a, b = harness.action_keys(first[name]), harness.action_keys(second[name])
         assert a.keys() == b.keys()
         assert all(np.array_equal(a[k], b[k]) for k in a), name
 
@@ -161,18 +150,7 @@ def test_the_modal_bake_all_steps_to_the_end_or_escapes(addon, crowd, escape):
     _, rigs, _, _, _ = crowd
     op_class = importlib.import_module(addon.__name__ + ".operators.bake_all").MOTION_MATCHING_OT_bake_all
 
-    class Operator:
-        modal, _finish, _fail, step_for = op_class.modal, op_class._finish, op_class._fail, op_class.step_for
-        STEP_BUDGET_S, CANCELLED_TEXT = 0.0, op_class.CANCELLED_TEXT         # one step per event
-
-        def __init__(self):
-            self.reports, self.ended = [], False
-
-        def report(self, level, message):
-            self.reports.append((next(iter(level)), message))
-
-        def end_modal(self, context):
-            self.ended = True
+    Operator = harness.modal_stand_in(op_class)
 
     progress = []
     context = SimpleNamespace(scene=bpy.context.scene, window_manager=SimpleNamespace(progress_update=progress.append))

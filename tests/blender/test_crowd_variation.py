@@ -68,17 +68,6 @@ def lockstep_share(rows, same_frames=SAME_FRAMES):
     return same / total
 
 
-def keys(action):
-    """{(data path, index): (K, 2) keys} of an action."""
-    out = {}
-    for bag in action.layers[0].strips[0].channelbags:
-        for fc in bag.fcurves:
-            co = np.empty(2 * len(fc.keyframe_points), np.float32)
-            fc.keyframe_points.foreach_get("co", co)
-            out[fc.data_path, fc.array_index] = co.reshape(-1, 2)
-    return out
-
-
 def test_seeds_break_the_lockstep(crowd):
     _, _, _, today, varied, _, _ = crowd
     before = lockstep_share([r.simulation.rows for r in today])
@@ -124,11 +113,11 @@ def test_bake_all_with_the_same_seeds_reproduces_the_keys(crowd):
     _, _, _, _, _, first, second = crowd
     for a, b in zip(first, second):
         assert a != b
-        ka, kb = keys(a), keys(b)
+        ka, kb = harness.action_keys(a), harness.action_keys(b)
         assert ka.keys() == kb.keys()
         for key in ka:
             np.testing.assert_array_equal(ka[key], kb[key])
     # and the characters differ from each other
-    k0, k1 = keys(first[0]), keys(first[1])
+    k0, k1 = harness.action_keys(first[0]), harness.action_keys(first[1])
     rotations = [key for key in k0 if "rotation" in key[0]]
     assert rotations and any(not np.array_equal(k0[key][:, 1], k1[key][:, 1]) for key in rotations)
