@@ -470,6 +470,8 @@ def write_report(report, output, figure_links):
     lines += [""] + bench_shot_review.report_lines(report.get("shot_review"))
     import bench_directing
     lines += [""] + bench_directing.report_lines(report.get("directing"))
+    import bench_ground
+    lines += [""] + bench_ground.report_lines(report.get("ground"))
     lines += ["", "## Figures", ""]
     for title, link in figure_links:
         lines.append(f"- [{title}]({link})")
@@ -668,6 +670,15 @@ def main(argv=None):
         report["directing"] = bench_directing.run(addon, harness, db, target, output, log=log)
     except Exception as e:  # noqa: BLE001  (the report says what failed)
         report["directing"] = dict(error=f"{type(e).__name__}: {e}")
+
+    log("walking on the ground (issue 26) ...")
+    try:
+        import bench_ground
+        report["ground"] = bench_ground.run(addon, harness, db, target, output, render_preview, log=log,
+                                            rigs=("capture",) if args.quick else bench_ground.RIGS,
+                                            facings=("TANGENT",) if args.quick else bench_ground.FACINGS)
+    except Exception as e:  # noqa: BLE001  (the report says what failed)
+        report["ground"] = dict(error=f"{type(e).__name__}: {e}")
 
     # Training needs PyTorch, not the shipped network: tried even when PACE bakes were not
     # possible (after the bakes, so that they used the shipped network).
