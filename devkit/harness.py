@@ -126,7 +126,11 @@ import bpy
 bpy.ops.wm.read_homefile(use_empty=True)
 rig = harness.make_rigify_rig("RigifyRig")
 meta = bpy.data.objects["RigifyRig_metarig"]
-bpy.data.libraries.write(sys.argv[1], {rig, meta, meta.data.rigify_widgets_collection}, fake_user=False)
+widgets = getattr(meta.data, "rigify_widgets_collection", None)
+bpy.data.libraries.write(sys.argv[1], {rig, meta} | ({widgets} if widgets is not None else set()), fake_user=False)
+sys.stdout.flush()
+import os
+os._exit(0)     # bpy 4.5 can deadlock in its static destructors at exit (tests/conftest.py)
 """
 
 
@@ -170,7 +174,7 @@ def _append_rigify_rig(path, name, location):
     collection = bpy.context.collection
     for ob in (meta, rig):
         collection.objects.link(ob)
-    widgets = meta.data.rigify_widgets_collection
+    widgets = getattr(meta.data, "rigify_widgets_collection", None)
     if widgets is not None and widgets.name not in collection.children:
         collection.children.link(widgets)
         layer = _layer_collection(bpy.context.view_layer.layer_collection, widgets)

@@ -14,7 +14,15 @@ import shutil
 import sys
 import tempfile
 
-import pytest
+# On pytest-xdist's workers (make test: one per core) numpy's OpenBLAS and torch compute on
+# one thread each: two workers each starting a thread per core spin against each other
+# (test_every_corner_walk_finishes_with_both_facing_models: 53 -> 43 s CPU). Set before
+# numpy or torch is first imported in the worker.
+if "PYTEST_XDIST_WORKER" in os.environ:
+    for _threads in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_threads, "1")
+
+import pytest  # noqa: E402
 
 REPO_DIR = pathlib.Path(__file__).resolve().parents[1]
 DATA_DIR = REPO_DIR / "data" / "mocap"
