@@ -389,18 +389,26 @@ def setup_ground_is_the_body(t):
     t.settings.ground_object = body
 
 
+def linked_back(t, ob, file_name):
+    """`ob` written to a library .blend in the test's folder and linked back into the scene
+    (no override); the linked object."""
+    library = t.tmp_path / file_name
+    name = ob.name
+    bpy.data.libraries.write(str(library), {ob}, fake_user=True)
+    with bpy.data.libraries.load(str(library), link=True) as (source, linked):
+        linked.objects = [name]
+    linked_ob = linked.objects[0]
+    t.scene.collection.objects.link(linked_ob)
+    return linked_ob
+
+
 def setup_linked_ground(t):
     """A ground plane written to a library .blend and linked back (read-only: only read)."""
     bpy.ops.mesh.primitive_plane_add(size=40.0)
     plane = bpy.context.active_object
     plane.name = "Library Ground"
-    library = t.tmp_path / "ground_library.blend"
-    bpy.data.libraries.write(str(library), {plane}, fake_user=True)
+    ob = linked_back(t, plane, "ground_library.blend")
     bpy.data.objects.remove(plane)
-    with bpy.data.libraries.load(str(library), link=True) as (source, linked):
-        linked.objects = ["Library Ground"]
-    ob = linked.objects[0]
-    t.scene.collection.objects.link(ob)
     t.settings.ground_object = ob
 
 
@@ -467,13 +475,7 @@ def setup_cmu_target(**attributes):
 
 def setup_linked_target(t):
     """The Character written to a library .blend and linked back (no override) as the target."""
-    library = t.tmp_path / "rig_library.blend"
-    bpy.data.libraries.write(str(library), {t.target}, fake_user=True)
-    with bpy.data.libraries.load(str(library), link=True) as (source, linked):
-        linked.objects = ["Character"]
-    ob = linked.objects[0]
-    t.scene.collection.objects.link(ob)
-    t.settings.target = ob
+    t.settings.target = linked_back(t, t.target, "rig_library.blend")
 
 
 def bake_all(t):
